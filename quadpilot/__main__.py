@@ -1,0 +1,5 @@
+import sys
+
+from quadpilot.cli import main
+
+sys.exit(main())

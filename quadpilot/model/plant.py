@@ -1,0 +1,116 @@
+"""The plant as the rest of the code sees it: airframe + dynamics + input maps.
+
+``Plant.xdot`` is the continuous model through either interface (for trim and
+linearization); ``Plant.advance`` integrates it with fixed RK4 steps inside one
+compiled call (for simulation and the SITL).  The commanded input is held
+between calls, as a zero-order hold at the controller's rate; the emulated
+attitude loop runs at every physics step, as a flight controller's does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+from numba import njit
+
+from quadpilot.model.airframe import Airframe
+from quadpilot.model.dynamics import (
+    N_DISTURBANCES,
+    PhysicsParams,
+    physics_params,
+    rk4_step,
+    state_derivative,
+)
+from quadpilot.model.inputs import (
+    AttitudeLoopParams,
+    DirectMap,
+    attitude_loop_params,
+    attitude_motor_commands,
+    force_torque_map,
+    pilot_mix,
+)
+
+Interface = Literal["direct", "attitude", "rates"]
+INTERFACES = ("direct", "attitude")
+DEFAULT_PHYSICS_DT_S = 1e-3
+
+
+@njit(cache=True)
+def _advance_motor(x, eta_cmd, disturbance, p, dt_s, n_steps):
+    for _ in range(n_steps):
+        x = rk4_step(x, eta_cmd, disturbance, p, dt_s)
+    return x
+
+
+@njit(cache=True)
+def _advance_attitude(x, setpoint, rate_mode, disturbance, p, fc, dt_s, n_steps):
+    for _ in range(n_steps):
+        eta_cmd = attitude_motor_commands(x, setpoint, rate_mode, fc)
+        x = rk4_step(x, eta_cmd, disturbance, p, dt_s)
+    return x
+
+
+@dataclasses.dataclass(frozen=True)
+class Plant:
+    """One airframe, ready to be differentiated, trimmed and integrated."""
+
+    airframe: Airframe
+    physics: PhysicsParams
+    direct: DirectMap
+    attitude_loop: AttitudeLoopParams
+
+    @classmethod
+    def from_airframe(cls, airframe: Airframe) -> Plant:
+        hover_eta_sq = np.linalg.solve(
+            force_torque_map(airframe), np.array([airframe.weight_n, 0.0, 0.0, 0.0])
+        )
+        direct = DirectMap(eta_base_rad_s=np.sqrt(hover_eta_sq), mix=pilot_mix(airframe))
+        return cls(airframe, physics_params(airframe), direct, attitude_loop_params(airframe))
+
+    def motor_commands(self, interface: Interface, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Rotor speed commands (rad/s) for input u through the given interface."""
+        if interface == "direct":
+            return self.direct.motor_commands(u)
+        if interface in ("attitude", "rates"):
+            return attitude_motor_commands(
+                np.asarray(x, float), np.asarray(u, float), interface == "rates", self.attitude_loop
+            )
+        raise ValueError(f"unknown interface {interface!r}: expected 'direct' or 'attitude'")
+
+    def xdot(
+        self,
+        interface: Interface,
+        x: np.ndarray,
+        u: np.ndarray,
+        disturbance: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The continuous model with input u through the interface."""
+        d = np.zeros(N_DISTURBANCES) if disturbance is None else np.asarray(disturbance, float)
+        eta_cmd = self.motor_commands(interface, x, u)
+        return state_derivative(np.asarray(x, float), eta_cmd, d, self.physics)
+
+    def advance(
+        self,
+        interface: Interface,
+        x: np.ndarray,
+        u: np.ndarray,
+        duration_s: float,
+        dt_s: float = DEFAULT_PHYSICS_DT_S,
+        disturbance: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Integrate for ``duration_s`` (a whole number of ``dt_s`` steps) with u held."""
+        n_steps = round(duration_s / dt_s)
+        if n_steps < 1 or abs(n_steps * dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
+            raise ValueError(f"duration {duration_s} s is not a whole number of {dt_s} s steps")
+        d = np.zeros(N_DISTURBANCES) if disturbance is None else np.asarray(disturbance, float)
+        x = np.asarray(x, float)
+        u = np.asarray(u, float)
+        if interface == "direct":
+            return _advance_motor(x, self.direct.motor_commands(u), d, self.physics, dt_s, n_steps)
+        if interface in ("attitude", "rates"):
+            return _advance_attitude(
+                x, u, interface == "rates", d, self.physics, self.attitude_loop, dt_s, n_steps
+            )
+        raise ValueError(f"unknown interface {interface!r}: expected 'direct' or 'attitude'")
