@@ -12,7 +12,9 @@ import argparse
 import importlib
 import sys
 
-COMMANDS: dict[str, str] = {}
+COMMANDS: dict[str, str] = {
+    "motions": "quadpilot.commands.motions",
+}
 
 
 class UserError(Exception):
