@@ -1,0 +1,130 @@
+"""Command-line trajectory specs: ``KIND[:NAME=VALUE,...]`` -> a Trajectory.
+
+Used by ``--trajectory`` of the simulate, fly and demo commands, which put
+``TRAJECTORY_HELP`` in their ``--help``. Every mistake (unknown kind or
+parameter, malformed, duplicate, non-numeric, non-finite or out-of-range
+value, bad file) is a one-line ``TrajectoryError`` naming what was wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+from quadpilot.reference.base import Trajectory, TrajectoryError, param_fields, start_point
+from quadpilot.reference.csv_file import HEADER, load_file_trajectory
+from quadpilot.reference.hold import HoldTrajectory
+from quadpilot.reference.ramp import RampTrajectory
+from quadpilot.reference.spiral import SpiralTrajectory
+
+KINDS = ("hold", "ramp", "spiral", "file")
+HOLD_AXES = ("x", "y", "z")
+_PARAMETRIC = {cls.kind: cls for cls in (RampTrajectory, SpiralTrajectory)}
+
+
+def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) -> Trajectory:
+    """The trajectory a spec names, starting from ``start_ned_m`` (the hover point, m NED)."""
+    kind, _, rest = spec.strip().partition(":")
+    kind = kind.strip()
+    if kind not in KINDS:
+        raise TrajectoryError(
+            f"unknown trajectory kind {kind!r} in {spec!r} (expected one of {', '.join(KINDS)})"
+        )
+    start = start_point(kind, start_ned_m)
+    if kind == "file":
+        return _parse_file(rest)
+    params = _split_params(kind, rest)
+    if kind == "hold":
+        _reject_unknown(kind, params, HOLD_AXES)
+        point = [
+            _number(kind, axis, params[axis]) if axis in params else start[i]
+            for i, axis in enumerate(HOLD_AXES)
+        ]
+        return HoldTrajectory(point_ned_m=tuple(point))
+    cls = _PARAMETRIC[kind]
+    fields = {f.metadata["param"]: f for f in param_fields(cls)}
+    _reject_unknown(kind, params, tuple(fields))
+    values = {
+        fields[name].name: _number(kind, name, text)
+        if isinstance(fields[name].default, float)
+        else text
+        for name, text in params.items()
+    }
+    return cls(start_ned_m=start, **values)
+
+
+def _parse_file(rest: str) -> Trajectory:
+    """``file:PATH`` or ``file:path=PATH``; the whole rest is the path, commas included."""
+    path = rest.strip()
+    if path.startswith("path="):
+        path = path[len("path=") :].strip()
+    if not path:
+        raise TrajectoryError("file: missing path (use file:PATH.csv)")
+    return load_file_trajectory(path)
+
+
+def _split_params(kind: str, rest: str) -> dict[str, str]:
+    params: dict[str, str] = {}
+    for item in rest.split(",") if rest.strip() else []:
+        name, sep, text = (part.strip() for part in item.partition("="))
+        if not sep or not name or not text:
+            raise TrajectoryError(f"{kind}: expected NAME=VALUE, got {item.strip()!r}")
+        if name in params:
+            raise TrajectoryError(f"{kind}: parameter {name!r} given twice")
+        params[name] = text
+    return params
+
+
+def _reject_unknown(kind: str, params: dict[str, str], known: tuple[str, ...]) -> None:
+    for name in params:
+        if name not in known:
+            raise TrajectoryError(
+                f"{kind}: unknown parameter {name!r} (expected {', '.join(known) or 'none'})"
+            )
+
+
+def _number(kind: str, name: str, text: str) -> float:
+    """A parameter's value as a float; range and finiteness are the trajectory's to check."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise TrajectoryError(f"{kind}: {name}={text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise TrajectoryError(f"{kind}: {name}={text!r} is not finite")
+    return value
+
+
+def _usage(kind: str, cls: type) -> str:
+    names = ",".join(f"{f.metadata['param']}=V" for f in param_fields(cls))
+    return f"  {kind}[:{names}]"
+
+
+def _parameter_help(cls: type) -> str:
+    lines = []
+    for f in param_fields(cls):
+        unit = f" {f.metadata['unit']}" if f.metadata["unit"] else ""
+        lines.append(
+            f"      {f.metadata['param']:<8} {f.metadata['help']} (default {f.default}{unit})"
+        )
+    return "\n".join(lines)
+
+
+TRAJECTORY_HELP = "\n".join(
+    [
+        "trajectory spec KIND[:NAME=VALUE,...]; positions in m NED (Z down), time in s",
+        "from the start of the run, which is at the hover (start) point:",
+        "  hold[:x=V,y=V,z=V]",
+        "      stay at a fixed point (each coordinate defaults to the start point's)",
+        _usage("ramp", RampTrajectory),
+        "      constant-velocity line from the start point",
+        _parameter_help(RampTrajectory),
+        _usage("spiral", SpiralTrajectory),
+        "      the paper's descending spiral (Fig. 3): a circle through the start point,",
+        "      centre `radius` south of it, speed ramped in smoothly from hover",
+        _parameter_help(SpiralTrajectory),
+        "  file:PATH.csv  (or file:path=PATH.csv)",
+        f"      CSV with header '{','.join(HEADER)}' (s, m NED), t >= 0 strictly increasing,",
+        "      at least 2 rows; linearly interpolated, last point held after the end",
+        "examples: spiral   spiral:radius=1,period=20,descent=0.05   ramp:vx=0.1,vy=0,vz=0",
+    ]
+)
