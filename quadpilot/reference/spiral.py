@@ -6,21 +6,24 @@ rate. Both advance with a ramped-in "path time" s(t), so the vehicle is asked
 to leave hover smoothly instead of jumping to full speed:
 
     x = t / T                          (T = ramp time; t < 0 is read as 0)
-    s(t) = T (x³ − x⁴/2),  s' = 3x² − 2x³,  s'' = 6 (x − x²) / T      for t < T
-    s(t) = t − T/2,        s' = 1,          s'' = 0                    for t ≥ T
+    s = T (5x⁴/2 − 3x⁵ + x⁶),  s' = 10x³ − 15x⁴ + 6x⁵,  s'' = 30x² (1 − x)² / T   (t < T)
+    s = t − T/2,               s' = 1,                   s'' = 0                (t ≥ T)
     (T = 0: s = t, the speed steps at t = 0.)
 
     α = d ω s(t),  ω = 2π / period,  d = +1 for cw, −1 for ccw (seen from above;
                    +α turns north towards east, the NED heading sense)
     centre c = start − (r, 0, 0)
     p(t) = c + (r cos α, r sin α, descent · s)
+         = start + (r (cos α − 1), r sin α, descent · s)    (computed so, exact at t = 0)
     v(t) = (−r sin α, r cos α, 0) α' + (0, 0, descent · s'),        α' = d ω s'
     a(t) = (−r sin α, r cos α, 0) α'' − (r cos α, r sin α, 0) α'² + (0, 0, descent · s'')
 
-So p(0) = start, v(0) = a(0) = 0, s, s' and s'' are continuous at 0 and at T,
-and after the ramp-in the horizontal speed is 2πr / period (0.31 m/s by
-default, inside the paper's 0.5 m/s "slowly varying" limit) and the descent
-rate is ``descent`` (+ = down, NED).
+s' is the quintic smoothstep, so s and its first three derivatives are
+continuous at 0 and at T: p(0) = start, v(0) = a(0) = 0, and velocity,
+acceleration and jerk never jump (the largest |s''| is 1.875 / T, at T/2).
+After the ramp-in the horizontal speed is 2πr / period (0.31 m/s by default,
+inside the paper's 0.5 m/s "slowly varying" limit) and the descent rate is
+``descent`` (+ = down, NED).
 """
 
 from __future__ import annotations
@@ -80,7 +83,10 @@ class SpiralTrajectory(Trajectory):
         if t >= ramp:
             return t - ramp / 2.0, 1.0, 0.0
         x = t / ramp
-        return ramp * (x**3 - x**4 / 2.0), 3.0 * x**2 - 2.0 * x**3, 6.0 * (x - x**2) / ramp
+        s = ramp * x**4 * (2.5 - 3.0 * x + x**2)
+        s_dot = x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
+        s_ddot = 30.0 * x**2 * (1.0 - x) ** 2 / ramp
+        return s, s_dot, s_ddot
 
     def _angle(self, t_s: float) -> tuple[float, float, float, tuple[float, float, float]]:
         """(α, α', α'') and the path time (s, s', s'') at t_s."""
@@ -91,8 +97,8 @@ class SpiralTrajectory(Trajectory):
     def position_ned_m(self, t_s: float) -> np.ndarray:
         alpha, _, _, (s, _, _) = self._angle(t_s)
         r = self.radius_m
-        offset = np.array([r * math.cos(alpha), r * math.sin(alpha), self.descent_m_s * s])
-        return self.centre_ned_m + offset
+        offset = np.array([r * (math.cos(alpha) - 1.0), r * math.sin(alpha), self.descent_m_s * s])
+        return np.array(self.start_ned_m) + offset
 
     def velocity_ned_m_s(self, t_s: float) -> np.ndarray:
         alpha, alpha_dot, _, (_, s_dot, _) = self._angle(t_s)
@@ -107,11 +113,11 @@ class SpiralTrajectory(Trajectory):
 
     def acceleration_ned_m_s2(self, t_s: float) -> np.ndarray:
         alpha, alpha_dot, alpha_ddot, (_, _, s_ddot) = self._angle(t_s)
-        r, c, s = self.radius_m, math.cos(alpha), math.sin(alpha)
+        r, cos_a, sin_a = self.radius_m, math.cos(alpha), math.sin(alpha)
         return np.array(
             [
-                -r * s * alpha_ddot - r * c * alpha_dot**2,
-                r * c * alpha_ddot - r * s * alpha_dot**2,
+                -r * sin_a * alpha_ddot - r * cos_a * alpha_dot**2,
+                r * cos_a * alpha_ddot - r * sin_a * alpha_dot**2,
                 self.descent_m_s * s_ddot,
             ]
         )

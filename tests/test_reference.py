@@ -1,0 +1,370 @@
+"""Reference trajectories against closed-form answers, finite differences and bad input."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from quadpilot.reference import (
+    TRAJECTORY_HELP,
+    FileTrajectory,
+    HoldTrajectory,
+    RampTrajectory,
+    SpiralTrajectory,
+    TrajectoryError,
+    parse_trajectory,
+    sample_positions_ned_m,
+)
+
+EXACT_TOL = 1e-12  # closed-form values computed the same way, up to rounding
+FD_STEP_S = 1e-5  # central finite-difference step
+FD_TOL = 1e-6  # |finite difference - analytic| allowed (truncation + rounding << this)
+CONTINUITY_EPS_S = 1e-7  # "just before / just after" a joint
+CONTINUITY_TOL = 1e-5  # velocity and acceleration change across a joint, per m/s or m/s²
+JERK_JUMP_TOL = 1e-3  # m/s³ across a joint (a cubic ramp-in would jump by ~0.5 here)
+HYPOTHESIS = settings(max_examples=150, derandomize=True, deadline=None)
+
+START = (0.3, -0.2, -1.5)
+
+
+def horizontal(v: np.ndarray) -> np.ndarray:
+    return np.asarray(v)[:2]
+
+
+# --- spiral ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("turns", ["cw", "ccw"])
+@pytest.mark.parametrize("ramp_s", [0.0, 2.0])
+def test_spiral_starts_exactly_at_the_start_point(turns, ramp_s):
+    spiral = SpiralTrajectory(start_ned_m=START, turns=turns, ramp_s=ramp_s)
+    np.testing.assert_array_equal(spiral.position_ned_m(0.0), START)
+    np.testing.assert_array_equal(spiral.position_ned_m(-3.0), spiral.position_ned_m(0.0))
+
+
+def test_spiral_velocity_and_acceleration_are_zero_and_continuous_at_zero():
+    spiral = SpiralTrajectory(start_ned_m=START)
+    for f in (spiral.velocity_ned_m_s, spiral.acceleration_ned_m_s2):
+        np.testing.assert_array_equal(f(0.0), np.zeros(3))
+        np.testing.assert_array_equal(f(-1.0), np.zeros(3))
+        assert np.linalg.norm(f(CONTINUITY_EPS_S)) < CONTINUITY_TOL
+
+
+def test_spiral_velocity_and_acceleration_are_continuous_at_the_end_of_the_ramp_in():
+    spiral = SpiralTrajectory(start_ned_m=START, ramp_s=2.0)
+    for f in (spiral.position_ned_m, spiral.velocity_ned_m_s, spiral.acceleration_ned_m_s2):
+        before, after = f(2.0 - CONTINUITY_EPS_S), f(2.0 + CONTINUITY_EPS_S)
+        assert np.linalg.norm(after - before) < CONTINUITY_TOL
+
+
+@pytest.mark.parametrize("joint_s", [0.0, 2.0])
+def test_spiral_jerk_is_continuous_at_both_ends_of_the_ramp_in(joint_s):
+    spiral = SpiralTrajectory(ramp_s=2.0)
+
+    def jerk(t):
+        h = FD_STEP_S
+        return (spiral.acceleration_ned_m_s2(t + h) - spiral.acceleration_ned_m_s2(t - h)) / (2 * h)
+
+    before = jerk(max(joint_s - 2 * FD_STEP_S, FD_STEP_S))
+    after = jerk(joint_s + 2 * FD_STEP_S)
+    assert np.linalg.norm(after - before) < JERK_JUMP_TOL
+
+
+def test_spiral_without_ramp_starts_at_full_speed():
+    spiral = SpiralTrajectory(ramp_s=0.0)
+    assert np.linalg.norm(horizontal(spiral.velocity_ned_m_s(0.0))) == pytest.approx(
+        spiral.speed_m_s, abs=EXACT_TOL
+    )
+
+
+@pytest.mark.parametrize("radius_m, period_s", [(1.0, 20.0), (0.5, 7.0), (3.0, 40.0)])
+def test_spiral_speed_and_descent_after_ramp_in(radius_m, period_s):
+    spiral = SpiralTrajectory(
+        start_ned_m=START, radius_m=radius_m, period_s=period_s, descent_m_s=0.07, ramp_s=1.5
+    )
+    expected_speed_m_s = 2 * math.pi * radius_m / period_s
+    for t in np.linspace(1.5, 60.0, 37):
+        velocity = spiral.velocity_ned_m_s(t)
+        assert np.linalg.norm(horizontal(velocity)) == pytest.approx(
+            expected_speed_m_s, abs=EXACT_TOL
+        )
+        assert velocity[2] == pytest.approx(0.07, abs=EXACT_TOL)
+        # after the ramp-in the path time is t - ramp/2, so Z falls behind by descent * ramp/2
+        assert spiral.position_ned_m(t)[2] == pytest.approx(
+            START[2] + 0.07 * (t - 0.75), abs=EXACT_TOL
+        )
+
+
+def test_default_spiral_is_the_papers_slow_one():
+    spiral = SpiralTrajectory()
+    assert spiral.speed_m_s == pytest.approx(2 * math.pi * 1.0 / 20.0, abs=EXACT_TOL)
+    assert spiral.descent_m_s > 0  # descending = +Z in NED
+
+
+def test_spiral_horizontal_track_is_a_circle_of_the_radius_through_the_start():
+    spiral = SpiralTrajectory(start_ned_m=START, radius_m=1.7)
+    centre = np.array(START) - np.array([1.7, 0.0, 0.0])
+    np.testing.assert_allclose(spiral.centre_ned_m, centre, atol=EXACT_TOL)
+    for t in np.linspace(0.0, 50.0, 101):
+        distance_m = np.linalg.norm(horizontal(spiral.position_ned_m(t) - centre))
+        assert distance_m == pytest.approx(1.7, abs=EXACT_TOL)
+
+
+def test_spiral_returns_to_the_same_horizontal_point_after_one_period():
+    spiral = SpiralTrajectory(period_s=13.0, ramp_s=2.0)
+    np.testing.assert_allclose(
+        horizontal(spiral.position_ned_m(5.0 + 13.0)),
+        horizontal(spiral.position_ned_m(5.0)),
+        atol=1e-9,
+    )
+
+
+@pytest.mark.parametrize("turns, east_sign", [("cw", 1.0), ("ccw", -1.0)])
+def test_spiral_turn_direction_seen_from_above(turns, east_sign):
+    """From the start, centre to the south: clockwise from above first heads east."""
+    velocity = SpiralTrajectory(turns=turns).velocity_ned_m_s(1.0)
+    assert np.sign(velocity[1]) == east_sign
+    assert abs(velocity[0]) < abs(velocity[1])
+
+
+@HYPOTHESIS
+@given(
+    t_s=st.floats(2 * FD_STEP_S, 100.0),
+    radius_m=st.floats(0.1, 5.0),
+    period_s=st.floats(5.0, 60.0),
+    descent_m_s=st.floats(-0.5, 0.5),
+    ramp_s=st.floats(0.5, 10.0),
+    turns=st.sampled_from(["cw", "ccw"]),
+)
+def test_spiral_derivatives_match_finite_differences(
+    t_s, radius_m, period_s, descent_m_s, ramp_s, turns
+):
+    spiral = SpiralTrajectory(
+        start_ned_m=START,
+        radius_m=radius_m,
+        period_s=period_s,
+        descent_m_s=descent_m_s,
+        ramp_s=ramp_s,
+        turns=turns,
+    )
+    assert_derivatives_match(spiral, t_s)
+
+
+def assert_derivatives_match(trajectory, t_s):
+    """Central differences of position and velocity equal velocity and acceleration."""
+    h = FD_STEP_S
+    fd_velocity = (trajectory.position_ned_m(t_s + h) - trajectory.position_ned_m(t_s - h)) / (
+        2 * h
+    )
+    fd_acceleration = (
+        trajectory.velocity_ned_m_s(t_s + h) - trajectory.velocity_ned_m_s(t_s - h)
+    ) / (2 * h)
+    np.testing.assert_allclose(trajectory.velocity_ned_m_s(t_s), fd_velocity, rtol=0, atol=FD_TOL)
+    np.testing.assert_allclose(
+        trajectory.acceleration_ned_m_s2(t_s), fd_acceleration, rtol=0, atol=FD_TOL
+    )
+
+
+# --- ramp and hold --------------------------------------------------------------------------
+
+
+def test_ramp_moves_at_constant_velocity_after_the_delay():
+    ramp = RampTrajectory(start_ned_m=START, vx_m_s=0.1, vy_m_s=-0.2, vz_m_s=0.05, delay_s=1.0)
+    v = np.array([0.1, -0.2, 0.05])
+    np.testing.assert_array_equal(ramp.position_ned_m(0.5), START)
+    np.testing.assert_array_equal(ramp.velocity_ned_m_s(0.5), np.zeros(3))
+    for t in (1.0, 2.5, 30.0):
+        np.testing.assert_allclose(ramp.position_ned_m(t), START + v * (t - 1.0), atol=EXACT_TOL)
+        np.testing.assert_array_equal(ramp.velocity_ned_m_s(t), v)
+        np.testing.assert_array_equal(ramp.acceleration_ned_m_s2(t), np.zeros(3))
+
+
+@HYPOTHESIS
+@given(
+    t_s=st.floats(2 * FD_STEP_S, 100.0),
+    velocity=st.tuples(*[st.floats(-2.0, 2.0)] * 3),
+    delay_s=st.floats(0.0, 10.0),
+)
+def test_ramp_derivatives_match_finite_differences(t_s, velocity, delay_s):
+    assume(abs(t_s - delay_s) > 2 * FD_STEP_S)  # the velocity steps at the delay
+    ramp = RampTrajectory(start_ned_m=START, vx_m_s=velocity[0], vy_m_s=velocity[1],
+                          vz_m_s=velocity[2], delay_s=delay_s)  # fmt: skip
+    assert_derivatives_match(ramp, t_s)
+
+
+def test_hold_stays_at_its_point():
+    hold = HoldTrajectory(point_ned_m=START)
+    for t in (-1.0, 0.0, 100.0):
+        np.testing.assert_array_equal(hold.position_ned_m(t), START)
+        np.testing.assert_array_equal(hold.velocity_ned_m_s(t), np.zeros(3))
+        np.testing.assert_array_equal(hold.acceleration_ned_m_s2(t), np.zeros(3))
+
+
+def test_non_finite_time_is_an_error():
+    with pytest.raises(TrajectoryError, match="finite"):
+        SpiralTrajectory().position_ned_m(float("nan"))
+
+
+def test_sample_positions_has_one_row_per_time():
+    spiral = SpiralTrajectory(start_ned_m=START)
+    times = [0.0, 1.0, 7.5]
+    positions = sample_positions_ned_m(spiral, times)
+    assert positions.shape == (3, 3)
+    for row, t in zip(positions, times, strict=True):
+        np.testing.assert_array_equal(row, spiral.position_ned_m(t))
+
+
+# --- file -----------------------------------------------------------------------------------
+
+
+def write(tmp_path, text, name="track.csv"):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def track(tmp_path):
+    path = write(tmp_path, "t,x,y,z\n0,0,0,-1\n2,1,-2,-1\n\n4,1,-2,-3\n")
+    return parse_trajectory(f"file:{path}")
+
+
+def test_file_interpolates_linearly(track):
+    assert isinstance(track, FileTrajectory)
+    np.testing.assert_allclose(track.position_ned_m(1.0), [0.5, -1.0, -1.0], atol=EXACT_TOL)
+    np.testing.assert_allclose(track.position_ned_m(3.0), [1.0, -2.0, -2.0], atol=EXACT_TOL)
+    np.testing.assert_allclose(track.position_ned_m(0.5), [0.25, -0.5, -1.0], atol=EXACT_TOL)
+
+
+def test_file_velocity_is_the_segment_slope(track):
+    np.testing.assert_allclose(track.velocity_ned_m_s(1.0), [0.5, -1.0, 0.0], atol=EXACT_TOL)
+    np.testing.assert_allclose(track.velocity_ned_m_s(2.0), [0.0, 0.0, -1.0], atol=EXACT_TOL)
+    np.testing.assert_array_equal(track.acceleration_ned_m_s2(1.0), np.zeros(3))
+
+
+def test_file_holds_the_last_point_after_the_end(track):
+    for t in (4.0, 10.0):
+        np.testing.assert_array_equal(track.position_ned_m(t), [1.0, -2.0, -3.0])
+        np.testing.assert_array_equal(track.velocity_ned_m_s(t), np.zeros(3))
+
+
+def test_file_holds_the_first_point_before_its_first_time(tmp_path):
+    path = write(tmp_path, "t,x,y,z\n1,5,5,5\n2,6,5,5\n")
+    late = parse_trajectory(f"file:path={path}")
+    np.testing.assert_array_equal(late.position_ned_m(0.5), [5.0, 5.0, 5.0])
+    np.testing.assert_array_equal(late.velocity_ned_m_s(0.5), np.zeros(3))
+    np.testing.assert_allclose(late.position_ned_m(1.5), [5.5, 5.0, 5.0], atol=EXACT_TOL)
+
+
+@pytest.mark.parametrize(
+    "text, row, field",
+    [
+        ("t,x,y\n0,0,0\n1,0,0\n", 1, None),  # wrong header
+        ("t,x,y,z\n0,0,0,0\n1,0,0\n", 3, None),  # missing field
+        ("t,x,y,z\n0,0,0,0\n1,0,abc,0\n", 3, "y"),  # not a number
+        ("t,x,y,z\n0,0,0,0\n1,0,0,inf\n", 3, "z"),  # not finite
+        ("t,x,y,z\n0,0,0,0\n1,nan,0,0\n", 3, "x"),  # not finite
+        ("t,x,y,z\n0,0,0,0\n1,0,0,0\n1,1,0,0\n", 4, "t"),  # not strictly increasing
+        ("t,x,y,z\n0,0,0,0\n2,0,0,0\n1,1,0,0\n", 4, "t"),  # decreasing
+        ("t,x,y,z\n-1,0,0,0\n1,0,0,0\n", 2, "t"),  # negative time
+    ],
+)
+def test_bad_file_rows_name_the_file_row_and_field(tmp_path, text, row, field):
+    path = write(tmp_path, text)
+    with pytest.raises(TrajectoryError) as info:
+        parse_trajectory(f"file:{path}")
+    message = str(info.value)
+    assert "\n" not in message
+    assert str(path) in message
+    assert f"row {row}" in message
+    if field:
+        assert f"field '{field}'" in message
+
+
+@pytest.mark.parametrize(
+    "text, reason",
+    [("", "empty"), ("t,x,y,z\n", "at least 2"), ("t,x,y,z\n0,0,0,0\n", "at least 2")],
+)
+def test_short_files_are_errors(tmp_path, text, reason):
+    path = write(tmp_path, text)
+    with pytest.raises(TrajectoryError, match=reason) as info:
+        parse_trajectory(f"file:{path}")
+    assert str(path) in str(info.value)
+
+
+def test_missing_and_undecodable_files_are_errors(tmp_path):
+    with pytest.raises(TrajectoryError, match="cannot read"):
+        parse_trajectory(f"file:{tmp_path / 'absent.csv'}")
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(b"t,x,y,z\n\xff\xfe,0,0,0\n")
+    with pytest.raises(TrajectoryError, match="cannot read"):
+        parse_trajectory(f"file:{binary}")
+
+
+# --- spec parser ----------------------------------------------------------------------------
+
+
+def test_spec_parameters_reach_the_trajectory():
+    spiral = parse_trajectory(
+        "spiral:radius=1.5, period=30,descent=-0.02,turns=ccw,ramp=3", start_ned_m=START
+    )
+    assert spiral == SpiralTrajectory(
+        start_ned_m=START, radius_m=1.5, period_s=30.0, descent_m_s=-0.02, turns="ccw", ramp_s=3.0
+    )
+    ramp = parse_trajectory("ramp:vx=0.1,vy=0,vz=0.2,delay=1", start_ned_m=START)
+    assert ramp == RampTrajectory(start_ned_m=START, vx_m_s=0.1, vz_m_s=0.2, delay_s=1.0)
+
+
+def test_bare_kinds_use_the_defaults_and_the_start_point():
+    assert parse_trajectory("spiral", START) == SpiralTrajectory(start_ned_m=START)
+    assert parse_trajectory("ramp", START) == RampTrajectory(start_ned_m=START)
+    assert parse_trajectory("hold", START) == HoldTrajectory(point_ned_m=START)
+    assert parse_trajectory("hold:z=-3", START) == HoldTrajectory(point_ned_m=(0.3, -0.2, -3.0))
+
+
+@pytest.mark.parametrize(
+    "spec, named",
+    [
+        ("", "kind"),
+        ("circle", "'circle'"),  # unknown kind
+        ("spiral:radus=1", "'radus'"),  # unknown parameter
+        ("hold:w=1", "'w'"),  # unknown parameter
+        ("spiral:radius", "'radius'"),  # no value
+        ("spiral:radius=", "'radius='"),  # empty value
+        ("spiral:radius=1,radius=2", "'radius'"),  # duplicate
+        ("spiral:radius=one", "radius='one'"),  # not a number
+        ("ramp:vx=nan", "vx='nan'"),  # not finite
+        ("hold:x=inf", "x='inf'"),  # not finite
+        ("spiral:radius=0", "radius=0.0"),  # out of range
+        ("spiral:period=-20", "period=-20.0"),  # out of range
+        ("spiral:ramp=-1", "ramp=-1.0"),  # out of range
+        ("ramp:delay=-0.5", "delay=-0.5"),  # out of range
+        ("spiral:turns=up", "turns='up'"),  # not a choice
+        ("file:", "path"),  # no path
+        ("file:path=", "path"),  # no path
+    ],
+)
+def test_bad_specs_are_one_line_errors_naming_the_problem(spec, named):
+    with pytest.raises(TrajectoryError) as info:
+        parse_trajectory(spec)
+    assert named in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_bad_start_point_is_an_error():
+    with pytest.raises(TrajectoryError, match="start point"):
+        parse_trajectory("spiral", start_ned_m=(0.0, float("nan"), 0.0))
+
+
+def test_help_documents_every_kind_parameter_and_default():
+    for kind in ("hold", "ramp", "spiral", "file"):
+        assert kind in TRAJECTORY_HELP
+    defaults = {"radius": "1.0", "period": "20.0", "descent": "0.05", "turns": "cw",
+                "ramp": "2.0", "vx": "0.1", "delay": "0.0"}  # fmt: skip
+    for name, default in defaults.items():
+        assert any(
+            line.split()[:1] == [name] and f"default {default}" in line
+            for line in TRAJECTORY_HELP.splitlines()
+        ), name
