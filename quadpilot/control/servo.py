@@ -1,0 +1,56 @@
+"""The runtime LQ servo law: integrators, saturation, anti-windup.
+
+u = u_trim - K_x x̂ - K_I e_I - K_II e_II (1 or 2 integrators), or the
+paper's state-transformed u = u_trim - K_x (x̂ - I_rᵀ r) with none, with x̂
+the estimated deviation from trim.  The integrators run the same
+forward-Euler recursion the discrete design assumed:
+e_I ← e_I + dt (r - I_r x̂), e_II ← e_II + dt e_I.  Inputs saturate at the
+design limits; while saturated the integrators hold (conditional
+integration), so they cannot wind up.  Starts at zero error states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadpilot.design.gainfile import Gains
+
+
+class ServoLaw:
+    def __init__(self, gains: Gains):
+        self.gains = gains
+        self.Kx, self.KI, self.KII = gains["Kx"], gains["KI"], gains["KII"]
+        self.limits = gains["input_limits"]
+        self._trim_u = gains["trim_u"]
+        self._trim_tracked = np.array(
+            [gains["trim_x"][gains.state_indices[gains.state_names.index(n)]]
+             for n in gains.tracked_names]
+        )  # fmt: skip
+        self._tracked_rows = [gains.state_names.index(n) for n in gains.tracked_names]
+        p = len(gains.tracked_names)
+        self.e_i = np.zeros(p)
+        self.e_ii = np.zeros(p)
+        self.saturated = False
+
+    def reset(self) -> None:
+        self.e_i[:] = 0.0
+        self.e_ii[:] = 0.0
+
+    def command(self, x_dev: np.ndarray, reference_abs: np.ndarray) -> np.ndarray:
+        """Input (interface units, absolute) for this tick; advances the integrators."""
+        r = np.asarray(reference_abs, float) - self._trim_tracked
+        err = r - x_dev[self._tracked_rows]
+        if self.gains.n_integrators == 0:
+            x_t = x_dev.copy()
+            x_t[self._tracked_rows] -= r
+            du = -self.Kx @ x_t
+        else:
+            du = -self.Kx @ x_dev - self.KI @ self.e_i
+            if self.gains.n_integrators == 2:
+                du -= self.KII @ self.e_ii
+        clipped = np.clip(du, -self.limits, self.limits)
+        self.saturated = bool(np.any(clipped != du))
+        if not self.saturated:
+            self.e_ii += self.gains.dt_s * self.e_i
+            self.e_i += self.gains.dt_s * err
+        return self._trim_u + clipped

@@ -1,0 +1,131 @@
+"""The offline gain pipeline: trim → linearize → reduce → LQ servo → Kalman → Gains.
+
+One pure function per design, so ``quadpilot gains`` and the tests build
+exactly the same thing.  Designs are named ``<interface>-<n>int[-heading]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import control
+import numpy as np
+import scipy
+
+from quadpilot.design.gainfile import Gains
+from quadpilot.design.kalman import NoiseModel, kalman_design
+from quadpilot.design.linearize import linearize
+from quadpilot.design.lqservo import ServoWeights, lq_servo
+from quadpilot.design.reduce import reduce_paper
+from quadpilot.model import state as S
+from quadpilot.model.airframe import RPM_TO_RAD_S, Airframe
+from quadpilot.model.inputs import (
+    ATTITUDE_SETPOINT_NAMES,
+    ATTITUDE_SETPOINT_UNITS,
+    PILOT_COMMAND_NAMES,
+)
+from quadpilot.model.plant import Plant
+from quadpilot.model.trim import trim
+
+DEFAULT_LOOP_RATE_HZ = 100.0
+
+# Bryson input limits per interface: the paper's ±1000 RPM per pilot command;
+# for attitude setpoints the paper's 5° tilt bound, a gentle yaw rate and a
+# thrust band of ±0.1 around hover.
+INPUT_LIMITS = {
+    "direct": (1000.0 * RPM_TO_RAD_S,) * 4,
+    "attitude": (math.radians(5.0), math.radians(5.0), math.radians(10.0), 0.1),
+}
+# Position/integrator weights tuned on the descending spiral (see scripts/reproduce_paper.py).
+TUNED = {
+    "direct": dict(position_weight=1.0, e_i_weight=100.0, e_ii_weight=1.0e4),
+    "attitude": dict(position_weight=1.0, e_i_weight=100.0, e_ii_weight=1.0e4),
+}
+
+
+def default_weights(interface: str) -> ServoWeights:
+    return ServoWeights(input_limits=INPUT_LIMITS[interface], **TUNED[interface])
+
+
+def design_name(interface: str, n_integrators: int, heading: bool) -> str:
+    return f"{interface}-{n_integrators}int" + ("-heading" if heading else "")
+
+
+def design_gains(
+    airframe: Airframe,
+    *,
+    interface: str = "direct",
+    n_integrators: int = 2,
+    heading: bool = False,
+    loop_rate_hz: float = DEFAULT_LOOP_RATE_HZ,
+    weights: ServoWeights | None = None,
+    noise: NoiseModel | None = None,
+) -> Gains:
+    """Run the whole pipeline for one design."""
+    if interface not in INPUT_LIMITS:
+        raise ValueError(f"interface must be 'direct' or 'attitude', got {interface!r}")
+    if not (math.isfinite(loop_rate_hz) and loop_rate_hz > 0):
+        raise ValueError(f"loop rate must be positive, got {loop_rate_hz!r} Hz")
+    weights = weights or default_weights(interface)
+    noise = noise or NoiseModel()
+    dt_s = 1.0 / loop_rate_hz
+    plant = Plant.from_airframe(airframe)
+    tr = trim(plant, interface)
+    outputs = S.OUTPUT_STATES + ((S.PSI,) if heading else ())
+    sys16 = linearize(plant, tr, output_states=outputs)
+    red = reduce_paper(sys16, keep_heading=heading)
+    A, B, C, D = (np.asarray(m) for m in (red.sys.A, red.sys.B, red.sys.C, red.sys.D))
+    states = red.state_indices
+    tracked = (S.X, S.Y, S.Z) + ((S.PSI,) if heading else ())
+    cont = lq_servo(A, B, states, tracked, n_integrators, weights)
+    disc = lq_servo(A, B, states, tracked, n_integrators, weights, dt_s=dt_s)
+    Kx, KI, KII = disc.split(len(states))
+    output_names = tuple(S.STATE_NAMES[k] for k in outputs)
+    kf = kalman_design(A, B, C, states, output_names, noise, dt_s)
+    if interface == "direct":
+        input_names, input_units = PILOT_COMMAND_NAMES, ("rad/s",) * 4
+    else:
+        input_names, input_units = ATTITUDE_SETPOINT_NAMES, ATTITUDE_SETPOINT_UNITS
+    matrices = {
+        "trim_x": tr.x, "trim_u": tr.u, "A": A, "B": B, "C": C, "D": D,
+        "Phi": kf.Phi, "Gamma": kf.Gamma, "Kx": Kx, "KI": KI, "KII": KII,
+        "input_limits": np.asarray(weights.input_limits, float),
+        "servo_Q": disc.Q, "servo_R": disc.R,
+        "kf_Qd": kf.Qd, "kf_Rd": kf.Rd, "kf_K": kf.K_filter,
+        "kf_P_posterior": kf.P_posterior, "kf_P_prior": kf.P_prior,
+        "kf_L_predictor": kf.L_predictor, "kf_G": kf.G, "kf_W": kf.W, "kf_V": kf.V,
+        "kf_L_continuous": kf.L_continuous,
+    }  # fmt: skip
+    return Gains(
+        airframe_name=airframe.name,
+        airframe_hash=airframe.content_hash(),
+        interface=interface,
+        n_integrators=n_integrators,
+        heading=heading,
+        loop_rate_hz=float(loop_rate_hz),
+        state_indices=states,
+        state_names=red.state_names,
+        state_units=red.state_units,
+        input_names=input_names,
+        input_units=input_units,
+        output_names=output_names,
+        output_units=tuple(S.STATE_UNITS[k] for k in outputs),
+        tracked_names=tuple(S.STATE_NAMES[k] for k in tracked),
+        matrices=matrices,
+        weights=dataclasses.asdict(weights),
+        noise=dataclasses.asdict(noise),
+        poles={
+            "open_loop_full": list(np.linalg.eigvals(np.asarray(sys16.A))),
+            "open_loop_reduced": list(np.linalg.eigvals(A)),
+            "servo_continuous": list(cont.poles),
+            "servo_discrete": list(disc.poles),
+            "observer_continuous": list(kf.poles_continuous),
+            "observer_discrete": list(kf.poles_discrete),
+        },
+        versions={
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "control": control.__version__,
+        },  # fmt: skip
+    )
