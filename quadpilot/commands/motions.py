@@ -75,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
 
     import json
 
+    import numpy as np
+
     from quadpilot.model import motions
     from quadpilot.model.airframe import AirframeError, load_airframe
     from quadpilot.model.plant import Plant
@@ -85,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
         runs = motions.basic_motions(plant, duration_s, speed_m_s, dt_s)
     except (AirframeError, TrimError) as exc:
         raise UserError(str(exc)) from None
+    for name, series in runs.items():
+        if not np.all(np.isfinite(series.x)):
+            raise UserError(f"{name}: the open-loop run diverged; try a shorter --duration")
 
     out = Path(args.out)
     try:
@@ -100,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             "speed_m_s": speed_m_s,
             "motions": summaries,
         }
-        (out / "motions.json").write_text(json.dumps(report, indent=2) + "\n")
+        (out / "motions.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     except OSError as exc:
         raise UserError(f"--out {args.out!r}: cannot write: {exc.strerror}") from None
 
