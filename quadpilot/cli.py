@@ -14,6 +14,7 @@ import sys
 
 COMMANDS: dict[str, str] = {
     "motions": "quadpilot.commands.motions",
+    "sitl": "quadpilot.commands.sitl",
 }
 
 

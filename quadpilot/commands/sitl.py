@@ -1,0 +1,219 @@
+"""Run the built-in SITL: a MAVLink 2 vehicle backed by the nonlinear model.
+
+The vehicle listens on a UDP connection string (loopback only), serves every
+client that sends it a packet (a ground station and the autopilot at once),
+and streams flight-controller and vision telemetry in simulated time.  See
+the `sitl` package docstring for the messages, modes, parameters, units and
+the lockstep rule.  Rates, noise and timeouts are also vehicle parameters that
+clients may read and set over MAVLink.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from quadpilot.cli import UserError
+
+HELP = "run the simulated MAVLink vehicle (real time or lockstep)"
+
+# CLI flag -> vehicle parameter (the parameter table holds the defaults).
+_PARAM_FLAGS = {
+    "setpoint_timeout_s": "SP_TIMEOUT_S",
+    "land_delay_s": "FS_LAND_DELAY_S",
+    "lockstep_wait_s": "LOCKSTEP_WAIT_S",
+    "vision_latency_ms": "VIS_LATENCY_MS",
+    "vision_drop_pct": "VIS_DROP_PCT",
+}
+_STREAM_NAMES = (
+    "ATTITUDE", "VISION_POSITION_ESTIMATE", "VISION_SPEED_ESTIMATE", "ODOMETRY",
+    "LOCAL_POSITION_NED", "HIGHRES_IMU", "SYS_STATUS", "HEARTBEAT",
+)  # fmt: skip
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    a = parser.add_argument
+    a(
+        "--connect",
+        default="udpin:127.0.0.1:14560",
+        metavar="URL",
+        help="pymavlink-style connection string: udpin:127.0.0.1:PORT listens (clients send "
+        "first; PORT 0 picks a free one), udpout:127.0.0.1:PORT also sends to PORT from the start",
+    )
+    a(
+        "--clock",
+        choices=("realtime", "lockstep", "fast"),
+        default="realtime",
+        help="realtime: simulated time follows the wall clock; lockstep: advance one ATTITUDE "
+        "tick only after the client answered the last one with a setpoint (bounded by "
+        "--lockstep-wait-s); fast: free-running, never waits",
+    )
+    a(
+        "--lockstep",
+        dest="clock",
+        action="store_const",
+        const="lockstep",
+        help="shorthand for --clock lockstep",
+    )
+    a("--physics-dt-ms", type=float, default=1.0, help="fixed physics (RK4) step, ms")
+    a(
+        "--start",
+        choices=("ground", "hover"),
+        default="ground",
+        help="start at rest on the ground, or in exact hover trim (disarmed: it falls unless "
+        "armed at once; lockstep holds the clock until the first setpoint)",
+    )
+    a(
+        "--start-ned",
+        default=None,
+        metavar="X,Y,Z",
+        help="start position, NED metres (Z down, so -1 is 1 m up); default 0,0,0 on the "
+        "ground and 0,0,-1 at hover",
+    )
+    a("--start-yaw-deg", type=float, default=0.0, help="start heading, degrees from north")
+    a(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after this many simulated seconds (default: run until interrupted)",
+    )
+    a("--seed", type=int, default=0, help="seed for noise, gusts and vision drops")
+    a(
+        "--noise",
+        choices=("none", "paper"),
+        default="none",
+        help="measurement noise preset; paper: X Y Z 1 cm, u v w 0.1 m/s, P Q R 0.05 deg/s std",
+    )
+    a(
+        "--wind",
+        choices=("none", "paper"),
+        default="none",
+        help="gust preset (white-noise body accelerations); paper: u v 0.1 m/s, w 0.02 m/s, "
+        "P Q 5 deg/s, R 2 deg/s per sqrt(s)",
+    )
+    a(
+        "--rate",
+        action="append",
+        default=[],
+        metavar="MESSAGE=HZ",
+        help="stream rate, repeatable; MESSAGE one of "
+        + ", ".join(_STREAM_NAMES)
+        + " (0 turns a stream off; ATTITUDE sets the lockstep tick)",
+    )
+    a(
+        "--vision-latency-ms",
+        type=float,
+        default=None,
+        help="delay of vision messages, ms of simulated time (default: parameter, 0)",
+    )
+    a(
+        "--vision-drop-pct",
+        type=float,
+        default=None,
+        help="percentage of vision messages dropped (default: parameter, 0)",
+    )
+    a(
+        "--setpoint-timeout-s",
+        type=float,
+        default=None,
+        help="setpoint loss before the level-hold failsafe (default: parameter, 0.5 s)",
+    )
+    a(
+        "--land-delay-s",
+        type=float,
+        default=None,
+        help="failsafe level hold before landing (default: parameter, 3 s)",
+    )
+    a(
+        "--lockstep-wait-s",
+        type=float,
+        default=None,
+        help="lockstep: wall seconds to wait for an answer before advancing anyway "
+        "(default: parameter, 1 s)",
+    )
+    a(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set any vehicle parameter at start, repeatable (see PARAM_REQUEST_LIST)",
+    )
+    a("--personality", default="generic", help="autopilot personality on the wire")
+    a("--airframe", default=None, metavar="TOML", help="airframe file (default: shipped one)")
+    a("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
+    a("--log-level", choices=("debug", "info", "warning"), default="info", help="log verbosity")
+
+
+def _pairs(items: list[str], flag: str) -> list[tuple[str, float]]:
+    out = []
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not name or not math.isfinite(number):
+            raise UserError(f"{flag} {item!r}: expected NAME=NUMBER")
+        out.append((name.strip(), number))
+    return out
+
+
+def build_config(args: argparse.Namespace):
+    """SitlConfig from parsed arguments; raises UserError naming the bad option."""
+    from sitl.config import ConfigError, SitlConfig
+    from sitl.personality import STREAM_PARAMS
+
+    params: dict[str, float] = {}
+    for name, hz in _pairs(args.rate, "--rate"):
+        if name not in STREAM_PARAMS:
+            raise UserError(
+                f"--rate {name}: unknown stream (expected one of {', '.join(_STREAM_NAMES)})"
+            )
+        params[STREAM_PARAMS[name]] = hz
+    for flag, param in _PARAM_FLAGS.items():
+        if getattr(args, flag) is not None:
+            params[param] = getattr(args, flag)
+    params.update(_pairs(args.param, "--param"))
+    if args.start_ned is None:
+        start_ned = (0.0, 0.0, -1.0 if args.start == "hover" else 0.0)
+    else:
+        try:
+            start_ned = tuple(float(v) for v in args.start_ned.split(","))
+        except ValueError:
+            raise UserError(f"--start-ned {args.start_ned!r}: expected X,Y,Z in metres") from None
+    try:
+        return SitlConfig(
+            connection=args.connect, clock=args.clock, physics_dt_s=args.physics_dt_ms * 1e-3,
+            start=args.start, start_ned_m=start_ned, start_yaw_rad=math.radians(args.start_yaw_deg),
+            seed=args.seed, personality=args.personality, airframe_path=args.airframe,
+            noise=args.noise, wind=args.wind, params=params, duration_s=args.duration,
+            system_id=args.sysid,
+        )  # fmt: skip
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+
+    from quadpilot.model.airframe import AirframeError
+    from sitl.params import ParamError
+    from sitl.server import SitlServer
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
+    config = build_config(args)
+    try:
+        server = SitlServer(config)
+    except (ParamError, AirframeError) as exc:
+        raise UserError(str(exc)) from None
+    try:
+        server.start()
+    except OSError as exc:
+        raise UserError(f"--connect {args.connect}: cannot open: {exc.strerror}") from None
+    try:
+        server.run()
+    finally:
+        server.close()
+    return 0

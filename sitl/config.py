@@ -1,0 +1,77 @@
+"""The SITL's start-up options, each default in one place.
+
+Runtime-tunable values (stream rates, noise, timeouts) are parameters of the
+personality (sitl/personality.py); ``params`` here only overrides their
+initial values.  Presets expand to parameter overrides, explicit ``params``
+win over presets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S
+from sitl.personality import PERSONALITIES
+from sitl.sensors import NOISE_PRESETS, WIND_PRESETS
+from sitl.transport import DEFAULT_CONNECTION, parse_connection
+
+CLOCKS = ("realtime", "lockstep", "fast")
+STARTS = ("ground", "hover")
+
+
+class ConfigError(ValueError):
+    """An option value the SITL cannot run with."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SitlConfig:
+    connection: str = DEFAULT_CONNECTION
+    clock: str = "realtime"  # realtime | lockstep | fast (free-running, no waiting)
+    physics_dt_s: float = DEFAULT_PHYSICS_DT_S
+    start: str = "ground"  # ground | hover (hover trim, disarmed)
+    start_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_yaw_rad: float = 0.0
+    seed: int = 0
+    personality: str = "generic"
+    airframe_path: str | None = None
+    noise: str = "none"
+    wind: str = "none"
+    params: dict[str, float] = dataclasses.field(default_factory=dict)
+    duration_s: float | None = None  # stop after this much simulated time
+    system_id: int = 1
+    component_id: int = 1
+
+    def __post_init__(self):
+        try:
+            parse_connection(self.connection)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        _choice("clock", self.clock, CLOCKS)
+        _choice("start", self.start, STARTS)
+        _choice("personality", self.personality, tuple(PERSONALITIES))
+        _choice("noise", self.noise, tuple(NOISE_PRESETS))
+        _choice("wind", self.wind, tuple(WIND_PRESETS))
+        if not (math.isfinite(self.physics_dt_s) and 1e-5 <= self.physics_dt_s <= 0.01):
+            raise ConfigError(f"physics dt {self.physics_dt_s!r} s: must be in [1e-5, 0.01]")
+        if len(self.start_ned_m) != 3 or not all(math.isfinite(v) for v in self.start_ned_m):
+            raise ConfigError(f"start position {self.start_ned_m!r}: need 3 finite numbers (m)")
+        if self.start == "ground" and self.start_ned_m[2] != 0.0:
+            raise ConfigError(f"start on the ground needs Z = 0, got {self.start_ned_m[2]} m")
+        if self.start == "hover" and self.start_ned_m[2] >= 0.0:
+            raise ConfigError(f"start at hover needs Z < 0 (up is -Z), got {self.start_ned_m[2]} m")
+        if self.duration_s is not None and not (
+            math.isfinite(self.duration_s) and self.duration_s > 0
+        ):
+            raise ConfigError(f"duration {self.duration_s!r} s: must be > 0")
+        for name, value in (("system id", self.system_id), ("component id", self.component_id)):
+            if not 1 <= value <= 255:
+                raise ConfigError(f"{name} {value}: must be in 1..255")
+
+    def param_overrides(self) -> dict[str, float]:
+        return {**NOISE_PRESETS[self.noise], **WIND_PRESETS[self.wind], **self.params}
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{name} {value!r}: expected one of {', '.join(allowed)}")
