@@ -1,8 +1,12 @@
 """The runtime LQ servo law: integrators, saturation, anti-windup.
 
-u = u_trim - K_x x̂ - K_I e_I - K_II e_II (1 or 2 integrators), or the
-paper's state-transformed u = u_trim - K_x (x̂ - I_rᵀ r) with none, with x̂
-the estimated deviation from trim.  The integrators run the same
+u = u_trim - K_x (x̂ - I_rᵀ r) - K_I e_I - K_II e_II, with x̂ the estimated
+deviation from trim.  The paper's eq. 2 feeds the tracked states back
+unshifted (u = -K_x x̂ - …) and uses the shift only for its 0-integrator
+"state transformed" design; applying the shift to every design leaves the
+closed-loop poles unchanged but adds a proportional path from r, which on
+our plant halves the spiral tracking error and is what gets the double
+integrator under 1 cm after ≈ 3 s.  The integrators run the same
 forward-Euler recursion the discrete design assumed:
 e_I ← e_I + dt (r - I_r x̂), e_II ← e_II + dt e_I.  Inputs saturate at the
 design limits; while saturated the integrators hold (conditional
@@ -40,12 +44,11 @@ class ServoLaw:
         """Input (interface units, absolute) for this tick; advances the integrators."""
         r = np.asarray(reference_abs, float) - self._trim_tracked
         err = r - x_dev[self._tracked_rows]
-        if self.gains.n_integrators == 0:
-            x_t = x_dev.copy()
-            x_t[self._tracked_rows] -= r
-            du = -self.Kx @ x_t
-        else:
-            du = -self.Kx @ x_dev - self.KI @ self.e_i
+        x_t = x_dev.copy()
+        x_t[self._tracked_rows] -= r
+        du = -self.Kx @ x_t
+        if self.gains.n_integrators >= 1:
+            du -= self.KI @ self.e_i
             if self.gains.n_integrators == 2:
                 du -= self.KII @ self.e_ii
         clipped = np.clip(du, -self.limits, self.limits)

@@ -40,6 +40,7 @@ class ServoWeights:
 
     velocity_limit_m_s: float = 0.5
     rate_limit_rad_s: float = math.radians(2.0)
+    yaw_rate_limit_rad_s: float = math.radians(2.0)
     angle_limit_rad: float = math.radians(5.0)
     position_weight: float = 1.0
     e_i_weight: float = 1.0
@@ -52,8 +53,10 @@ class ServoWeights:
             return self.position_weight
         if state_index in (S.U, S.V, S.W):
             return self.velocity_limit_m_s**-2
-        if state_index in (S.P, S.Q, S.R):
+        if state_index in (S.P, S.Q):
             return self.rate_limit_rad_s**-2
+        if state_index == S.R:
+            return self.yaw_rate_limit_rad_s**-2
         if state_index in (S.PHI, S.THETA):
             return self.angle_limit_rad**-2
         if state_index == S.PSI:

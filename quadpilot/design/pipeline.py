@@ -38,10 +38,16 @@ INPUT_LIMITS = {
     "attitude": (math.radians(5.0), math.radians(5.0), math.radians(10.0), 0.1),
 }
 # Position/integrator weights tuned on the descending spiral (see scripts/reproduce_paper.py).
+# The yaw-rate limit is relaxed from the paper's 2 °/s to 20 °/s on the direct
+# interface: at 2 °/s the yaw loop gain per 10 ms tick is ≈ 1, and the 5 ms
+# motor lag the reduced model leaves out makes it diverge (10 °/s is marginal).
 TUNED = {
-    "direct": dict(position_weight=1.0, e_i_weight=100.0, e_ii_weight=1.0e4),
-    "attitude": dict(position_weight=1.0, e_i_weight=100.0, e_ii_weight=1.0e4),
-}
+    "direct": dict(
+        position_weight=1.0, e_i_weight=3.0e4, e_ii_weight=3.0e6,
+        yaw_rate_limit_rad_s=math.radians(20.0),
+    ),
+    "attitude": dict(position_weight=1.0, e_i_weight=3.0e4, e_ii_weight=3.0e6),
+}  # fmt: skip
 
 
 def default_weights(interface: str) -> ServoWeights:

@@ -1,0 +1,95 @@
+"""Regenerate every gain file from the airframe: trim → linearize → reduce →
+LQ servo (0, 1, 2 integrators) → Kalman filter → gains/<design>.json.
+
+With --check nothing is written: each committed file is compared with what
+the current code produces and any difference beyond the tolerance is named.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "regenerate (or --check) the gain files in gains/ from an airframe file"
+DEFAULT_DIR = Path("gains")
+CHECK_RTOL = 1e-6  # relative difference allowed per matrix by --check
+CHECK_ATOL = 1e-9
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--airframe", help="airframe TOML file (default: the shipped Hummingbird)")
+    p.add_argument("--interface", choices=("direct", "attitude", "all"), default="all",
+                   help="setpoint interface to design for (default: all)")  # fmt: skip
+    p.add_argument("--integrators", choices=("0", "1", "2", "all"), default="all",
+                   help="number of servo integrators (default: all)")  # fmt: skip
+    p.add_argument("--heading", choices=("no", "yes", "all"), default="all",
+                   help="also keep psi as a state and hold heading (default: all; "
+                        "heading designs are made with 2 integrators only)")  # fmt: skip
+    p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
+                   help="controller loop rate in Hz (default: 100)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=DEFAULT_DIR, metavar="DIR",
+                   help="directory for the gain files (default: gains/)")  # fmt: skip
+    p.add_argument("--check", action="store_true",
+                   help="compare the files in --out with fresh designs; exit 1 naming "
+                        "each file that differs (rtol 1e-6)")  # fmt: skip
+
+
+def designs(args) -> list[tuple[str, int, bool]]:
+    interfaces = ("direct", "attitude") if args.interface == "all" else (args.interface,)
+    ints = (0, 1, 2) if args.integrators == "all" else (int(args.integrators),)
+    out = []
+    for itf in interfaces:
+        for n in ints:
+            if args.heading in ("no", "all"):
+                out.append((itf, n, False))
+            if args.heading in ("yes", "all") and n == 2:
+                out.append((itf, n, True))
+    return out
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from quadpilot.cli import UserError
+    from quadpilot.design.gainfile import GainFileError, load_gains, save_gains
+    from quadpilot.design.pipeline import DEFAULT_LOOP_RATE_HZ, design_gains, design_name
+    from quadpilot.model.airframe import AirframeError, load_airframe
+
+    rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
+    if not (rate > 0 and np.isfinite(rate)):
+        raise UserError(f"--loop-rate must be a positive number of Hz, got {args.loop_rate}")
+    try:
+        airframe = load_airframe(args.airframe)
+    except AirframeError as exc:
+        raise UserError(str(exc)) from None
+    if not args.check:
+        args.out.mkdir(parents=True, exist_ok=True)
+    failures = 0
+    for itf, n, heading in designs(args):
+        name = design_name(itf, n, heading)
+        path = args.out / f"{name}.json"
+        gains = design_gains(
+            airframe, interface=itf, n_integrators=n, heading=heading, loop_rate_hz=rate
+        )
+        if not args.check:
+            save_gains(gains, path)
+            print(f"wrote {path}")
+            continue
+        try:
+            old = load_gains(path, airframe_hash=airframe.content_hash())
+        except GainFileError as exc:
+            print(f"DIFFERS {path}: {exc}")
+            failures += 1
+            continue
+        bad = [
+            k for k, v in gains.matrices.items()
+            if not np.allclose(old.matrices[k], v, rtol=CHECK_RTOL, atol=CHECK_ATOL)
+        ]  # fmt: skip
+        if bad or old.loop_rate_hz != gains.loop_rate_hz:
+            print(
+                f"DIFFERS {path}: {', '.join(bad) or 'loop_rate_hz'} changed; run `quadpilot gains`"
+            )
+            failures += 1
+        else:
+            print(f"ok      {path}")
+    return 1 if failures else 0
