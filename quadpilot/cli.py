@@ -13,6 +13,8 @@ import importlib
 import sys
 
 COMMANDS: dict[str, str] = {
+    "gains": "quadpilot.commands.gains",
+    "simulate": "quadpilot.commands.simulate",
     "motions": "quadpilot.commands.motions",
     "sitl": "quadpilot.commands.sitl",
 }
