@@ -1,0 +1,128 @@
+"""Benchmark the in-process closed loop: simulated seconds per wall second of
+``simulate_closed_loop`` (spiral, 2 integrators, direct and attitude, with and
+without the paper's noise), and where one run's time goes.
+
+The split comes from one cProfile run per case (cumulative time of
+StateEstimator.update + predict, ServoLaw.command, Plant.advance, measure and
+the rest); profiling slows Python calls, so the split is a share of the
+profiled run and the speed column is from unprofiled runs (best of --repeats).
+
+    python scripts/bench_closedloop.py [--out out/bench_closedloop.json] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import platform
+import pstats
+import sys
+import time
+from pathlib import Path
+
+from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
+from quadpilot.design.pipeline import design_gains
+from quadpilot.model import state as S
+from quadpilot.model.airframe import load_airframe
+from quadpilot.reference.spec import parse_trajectory
+
+SIM_SECONDS = 20.0
+WARMUP_SIM_SECONDS = 0.5  # compiles / loads the numba kernels before timing
+NOISE_SEED = 0
+# Split categories: (source file suffix, function name) of the calls whose cumulative time counts.
+PARTS = {
+    "estimator update+predict": (
+        ("quadpilot/estimate/kalman.py", "update"),
+        ("quadpilot/estimate/kalman.py", "predict"),
+    ),
+    "servo": (("quadpilot/control/servo.py", "command"),),
+    "plant.advance": (("quadpilot/model/plant.py", "advance"),),
+    "measure": (("quadpilot/closedloop.py", "measure"),),
+}
+
+
+def profile_split(run) -> dict[str, float]:
+    """Seconds per PARTS category (and 'other') of one profiled run()."""
+    profiler = cProfile.Profile()
+    profiler.runcall(run)
+    stats = pstats.Stats(profiler).stats
+    total = sum(tt for (_, _, tt, _, _) in stats.values())  # (cc, nc, tt, ct, callers)
+    split = {}
+    for part, keys in PARTS.items():
+        split[part] = sum(
+            ct
+            for (path, _, func), (_, _, _, ct, _) in stats.items()
+            if any(path.endswith(suffix) and func == name for suffix, name in keys)
+        )
+    split["other"] = total - sum(split.values())
+    split["total"] = total
+    return split
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out/bench_closedloop.json", help="JSON output file")
+    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats {args.repeats}: must be >= 1")
+
+    airframe = load_airframe()
+    cases = {}
+    for interface in ("direct", "attitude"):
+        gains = design_gains(airframe, interface=interface, n_integrators=2)
+        trajectory = parse_trajectory("spiral", start_ned_m=gains["trim_x"][S.POS])
+        for noise_name in ("none", "paper"):
+            noise = NoiseSettings.paper(gains, NOISE_SEED) if noise_name == "paper" else None
+            cases[f"{interface} 2-int, noise {noise_name}"] = (gains, trajectory, noise)
+
+    results = {}
+    for name, (gains, trajectory, noise) in cases.items():
+
+        def run(duration_s=SIM_SECONDS, gains=gains, trajectory=trajectory, noise=noise):
+            simulate_closed_loop(
+                gains, trajectory, duration_s=duration_s, airframe=airframe, noise=noise
+            )
+
+        run(WARMUP_SIM_SECONDS)
+        walls = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            run()
+            walls.append(time.perf_counter() - t0)
+        split = profile_split(run)
+        results[name] = {
+            "wall_s": min(walls),
+            "sim_s_per_wall_s": SIM_SECONDS / min(walls),
+            "profiled_split_s": split,
+            "profiled_split_fraction": {
+                k: v / split["total"] for k, v in split.items() if k != "total"
+            },
+        }
+
+    parts = [*PARTS, "other"]
+    width = max(len(n) for n in results)
+    head = f"{'case'.ljust(width)}  {'wall s':>7}  {'sim s/wall s':>12}"
+    print(head + "".join(f"  {p:>{max(len(p), 6)}}" for p in parts))
+    for name, r in results.items():
+        row = f"{name.ljust(width)}  {r['wall_s']:7.3f}  {r['sim_s_per_wall_s']:12.1f}"
+        fractions = r["profiled_split_fraction"]
+        print(row + "".join(f"  {fractions[p]:>{max(len(p), 6)}.1%}" for p in parts))
+    print(f"\n{SIM_SECONDS:g} simulated s per run; split columns are shares of a cProfile run.")
+
+    report = {
+        "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
+        "sim_seconds": SIM_SECONDS,
+        "repeats_best_of": args.repeats,
+        "cases": results,
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
