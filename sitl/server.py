@@ -327,8 +327,8 @@ class SitlServer:
             reason = str(getattr(msg, "reason", "bad data"))
             self.bad.record("crc" if "CRC" in reason else "malformed", reason)
             return
-        if kind == "UNKNOWN" or kind.startswith("UNKNOWN_"):
-            self.bad.record("unknown", f"unknown message id {msg.get_msgId()}")
+        if kind.startswith("UNKNOWN"):
+            self.bad.record("unknown", f"unknown message {kind.removeprefix('UNKNOWN_')}")
             return
         handler = self._handlers.get(kind)
         if handler is None:
