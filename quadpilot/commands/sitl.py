@@ -32,14 +32,14 @@ _STREAM_NAMES = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
     a = parser.add_argument
     a(
         "--connect",
         default="udpin:127.0.0.1:14560",
         metavar="URL",
         help="pymavlink-style connection string: udpin:127.0.0.1:PORT listens (clients send "
-        "first; PORT 0 picks a free one), udpout:127.0.0.1:PORT also sends to PORT from the start",
+        "first; PORT 0 picks a free one), udpout:127.0.0.1:PORT also sends to PORT from the "
+        "start (default: %(default)s)",
     )
     a(
         "--clock",
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="realtime",
         help="realtime: simulated time follows the wall clock; lockstep: advance one ATTITUDE "
         "tick only after the client answered the last one with a setpoint (bounded by "
-        "--lockstep-wait-s); fast: free-running, never waits",
+        "--lockstep-wait-s); fast: free-running, never waits (default: %(default)s)",
     )
     a(
         "--lockstep",
@@ -56,13 +56,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         const="lockstep",
         help="shorthand for --clock lockstep",
     )
-    a("--physics-dt-ms", type=float, default=1.0, help="fixed physics (RK4) step, ms")
+    a(
+        "--physics-dt-ms",
+        type=float,
+        default=1.0,
+        help="fixed physics (RK4) step, ms (default: %(default)s)",
+    )
     a(
         "--start",
         choices=("ground", "hover"),
         default="ground",
         help="start at rest on the ground, or in exact hover trim (disarmed: it falls unless "
-        "armed at once; lockstep holds the clock until the first setpoint)",
+        "armed at once; lockstep holds the clock until the first setpoint) (default: %(default)s)",
     )
     a(
         "--start-ned",
@@ -71,7 +76,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start position, NED metres (Z down, so -1 is 1 m up); default 0,0,0 on the "
         "ground and 0,0,-1 at hover",
     )
-    a("--start-yaw-deg", type=float, default=0.0, help="start heading, degrees from north")
+    a(
+        "--start-yaw-deg",
+        type=float,
+        default=0.0,
+        help="start heading, degrees from north (default: %(default)s)",
+    )
     a(
         "--duration",
         type=float,
@@ -79,19 +89,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="stop after this many simulated seconds (default: run until interrupted)",
     )
-    a("--seed", type=int, default=0, help="seed for noise, gusts and vision drops")
+    a(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed for noise, gusts and vision drops (default: %(default)s)",
+    )
     a(
         "--noise",
         choices=("none", "paper"),
         default="none",
-        help="measurement noise preset; paper: X Y Z 1 cm, u v w 0.1 m/s, P Q R 0.05 deg/s std",
+        help="measurement noise preset; paper: X Y Z 1 cm, u v w 0.1 m/s, P Q R 0.05 deg/s "
+        "std (default: %(default)s)",
     )
     a(
         "--wind",
         choices=("none", "paper"),
         default="none",
         help="gust preset (white-noise body accelerations); paper: u v 0.1 m/s, w 0.02 m/s, "
-        "P Q 5 deg/s, R 2 deg/s per sqrt(s)",
+        "P Q 5 deg/s, R 2 deg/s per sqrt(s) (default: %(default)s)",
     )
     a(
         "--rate",
@@ -140,10 +156,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         help="set any vehicle parameter at start, repeatable (see PARAM_REQUEST_LIST)",
     )
-    a("--personality", default="generic", help="autopilot personality on the wire")
+    a(
+        "--personality",
+        default="generic",
+        help="autopilot personality on the wire (default: %(default)s)",
+    )
     a("--airframe", default=None, metavar="TOML", help="airframe file (default: shipped one)")
-    a("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
-    a("--log-level", choices=("debug", "info", "warning"), default="info", help="log verbosity")
+    a(
+        "--sysid",
+        type=int,
+        default=1,
+        help="MAVLink system id of the vehicle (default: %(default)s)",
+    )
+    a(
+        "--log-level",
+        choices=("debug", "info", "warning"),
+        default="info",
+        help="log verbosity (default: %(default)s)",
+    )
 
 
 def _pairs(items: list[str], flag: str) -> list[tuple[str, float]]:
