@@ -52,7 +52,7 @@ def rotors_stopped_command(plant: Plant) -> np.ndarray:
 
 def fall(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
     u = rotors_stopped_command(plant)
-    assert np.all(plant.direct.motor_commands(u) < 0.0)
+    assert np.all(plant.direct.motor_commands(u) == plant.airframe.rotor_speed_min_rad_s)
     x = S.zeros()  # rotors at rest, level, still
     t_s = np.linspace(0.0, FREE_FALL_S, 11)
     z = [x[S.Z]]

@@ -23,7 +23,7 @@ from quadpilot.model.inputs import PILOT_COMMAND_NAMES, force_torque_map
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
 
-PILOT_LIMIT_RPM = 2000.0  # range of random pilot commands (the paper's limit is 1000 RPM)
+PILOT_LIMIT_RPM = 700.0  # four commands at once stay inside the rotor limits (hover ± 2800 RPM)
 ROUND_TRIP_ATOL_RAD_S = 1e-9
 PILOT_STEP_RAD_S = 100.0 * RPM_TO_RAD_S
 # Angular-acceleration cross-talk of one pilot command into the other axes, as a
@@ -74,6 +74,16 @@ def test_direct_map_recovers_motor_speeds(frame, eta):
     direct = PLANTS[frame].direct
     recovered = direct.motor_commands(direct.pilot_commands(eta))
     np.testing.assert_allclose(recovered, eta, rtol=0, atol=ROUND_TRIP_ATOL_RAD_S)
+
+
+@pytest.mark.parametrize("frame", PLANTS)
+def test_direct_map_saturates_at_the_rotor_limits(frame):
+    direct = PLANTS[frame].direct
+    af = PLANTS[frame].airframe
+    eta = direct.motor_commands(np.array([0.0, 0.0, 0.0, 1e4]))
+    np.testing.assert_array_equal(eta, af.rotor_speed_max_rad_s)
+    eta = direct.motor_commands(np.array([0.0, 0.0, 0.0, -1e4]))
+    np.testing.assert_array_equal(eta, af.rotor_speed_min_rad_s)
 
 
 def test_x_frame_mix_is_orthogonal():

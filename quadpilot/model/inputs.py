@@ -13,8 +13,11 @@ s = [roll_rad, pitch_rad, yaw_rate_rad_s, thrust_norm] — or body rates
 [p, q, r, thrust_norm] in rate mode — flown by a proportional angle loop and a
 proportional rate loop, then mixed to rotor speeds.  The angle gain
 k = ω_a (ω_r - ω_a) / ω_r puts the dominant closed-loop pole of the
-angle→rate→torque cascade exactly at the airframe's angle bandwidth ω_a (the
-other at ω_r - ω_a).  No integrator, so the loop adds no state.
+angle→rate→torque cascade at the airframe's angle bandwidth ω_a (the other
+at ω_r - ω_a) for the rigid body alone; the rotors' inflow damping and the
+motor lag, which the emulated controller does not model, make the real step
+response somewhat slower (63 % at ≈ 1.4/ω_a on the Hummingbird).  No
+integrator, so the loop adds no state.
 """
 
 from __future__ import annotations
@@ -49,9 +52,13 @@ class DirectMap:
 
     eta_base_rad_s: np.ndarray
     mix: np.ndarray
+    rotor_speed_min_rad_s: float
+    rotor_speed_max_rad_s: float
 
     def motor_commands(self, pilot_rad_s: np.ndarray) -> np.ndarray:
-        return self.eta_base_rad_s + self.mix @ np.asarray(pilot_rad_s, float)
+        """Rotor speed commands, saturated at the rotor limits."""
+        eta = self.eta_base_rad_s + self.mix @ np.asarray(pilot_rad_s, float)
+        return np.clip(eta, self.rotor_speed_min_rad_s, self.rotor_speed_max_rad_s)
 
     def pilot_commands(self, eta_rad_s: np.ndarray) -> np.ndarray:
         """Inverse map: the pilot commands that give these motor speeds."""

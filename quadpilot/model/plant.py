@@ -10,6 +10,7 @@ attitude loop runs at every physics step, as a flight controller's does.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
 
 import numpy as np
@@ -66,7 +67,12 @@ class Plant:
         hover_eta_sq = np.linalg.solve(
             force_torque_map(airframe), np.array([airframe.weight_n, 0.0, 0.0, 0.0])
         )
-        direct = DirectMap(eta_base_rad_s=np.sqrt(hover_eta_sq), mix=pilot_mix(airframe))
+        direct = DirectMap(
+            eta_base_rad_s=np.sqrt(hover_eta_sq),
+            mix=pilot_mix(airframe),
+            rotor_speed_min_rad_s=airframe.rotor_speed_min_rad_s,
+            rotor_speed_max_rad_s=airframe.rotor_speed_max_rad_s,
+        )
         return cls(airframe, physics_params(airframe), direct, attitude_loop_params(airframe))
 
     def motor_commands(self, interface: Interface, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -101,6 +107,8 @@ class Plant:
         disturbance: np.ndarray | None = None,
     ) -> np.ndarray:
         """Integrate for ``duration_s`` (a whole number of ``dt_s`` steps) with u held."""
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"physics step must be a positive number of seconds, got {dt_s!r}")
         n_steps = round(duration_s / dt_s)
         if n_steps < 1 or abs(n_steps * dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s} s is not a whole number of {dt_s} s steps")

@@ -77,17 +77,19 @@ def trim(
     sol = least_squares(residual, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
     x, u = build(sol.x)
     res = float(np.max(np.abs(residual(sol.x))))
-    eta = x[S.ETA]
     af = plant.airframe
+    eta = x[S.ETA]
+    at_limit = (eta >= af.rotor_speed_max_rad_s * (1 - 1e-9)) | (eta <= af.rotor_speed_min_rad_s)
+    if res > TRIM_TOLERANCE and np.any(at_limit):
+        raise TrimError(
+            f"no trim at {speed_m_s:g} m/s: rotor speeds {np.round(eta, 1)} rad/s hit their "
+            f"limits (speed too high or thrust insufficient)"
+        )
     if res > TRIM_TOLERANCE:
         raise TrimError(
             f"no trim at {speed_m_s:g} m/s ({interface} interface): "
             f"residual acceleration {res:.3g} remains (thrust insufficient or speed too high)"
         )
-    if np.any(eta >= af.rotor_speed_max_rad_s * (1 - 1e-9)) or np.any(
-        eta <= af.rotor_speed_min_rad_s
-    ):
-        raise TrimError(f"no trim at {speed_m_s:g} m/s: rotor speeds {eta} rad/s hit their limits")
     tilt = math.acos(min(1.0, math.cos(x[S.PHI]) * math.cos(x[S.THETA])))
     if tilt > af.max_tilt_rad:
         raise TrimError(
