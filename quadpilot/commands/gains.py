@@ -1,5 +1,6 @@
 """Regenerate every gain file from the airframe: trim → linearize → reduce →
-LQ servo (0, 1, 2 integrators) → Kalman filter → gains/<design>.json.
+LQ servo (0, 1, 2 integrators) → Kalman filter → gains/<design>.json,
+each with its design report <design>.md (+ PNGs) beside it.
 
 With --check nothing is written: each committed file is compared with what
 the current code produces and any difference beyond the tolerance is named.
@@ -32,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", action="store_true",
                    help="compare the files in --out with fresh designs; exit 1 naming "
                         "each file that differs (rtol 1e-6)")  # fmt: skip
+    p.add_argument("--no-report", action="store_true",
+                   help="write only the gain files, not the Markdown/PNG reports")  # fmt: skip
 
 
 def designs(args) -> list[tuple[str, int, bool]]:
@@ -53,6 +56,7 @@ def run(args) -> int:
     from quadpilot.cli import UserError
     from quadpilot.design.gainfile import GainFileError, load_gains, save_gains
     from quadpilot.design.pipeline import DEFAULT_LOOP_RATE_HZ, design_gains, design_name
+    from quadpilot.design.report import write_report
     from quadpilot.model.airframe import AirframeError, load_airframe
 
     rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
@@ -74,6 +78,9 @@ def run(args) -> int:
         if not args.check:
             save_gains(gains, path)
             print(f"wrote {path}")
+            if not args.no_report:
+                for written in write_report(gains, airframe, args.out):
+                    print(f"wrote {written}")
             continue
         try:
             old = load_gains(path, airframe_hash=airframe.content_hash())
