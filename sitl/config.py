@@ -12,7 +12,7 @@ import dataclasses
 import math
 
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S
-from sitl.personality import PERSONALITIES
+from sitl.personalities import PERSONALITIES
 from sitl.sensors import NOISE_PRESETS, WIND_PRESETS
 from sitl.transport import DEFAULT_CONNECTION, parse_connection
 

@@ -41,7 +41,8 @@ from quadpilot.model.trim import hover_trim
 from sitl.badinput import BadInputCounter
 from sitl.config import SitlConfig
 from sitl.params import ParamError, ParamStore
-from sitl.personality import PERSONALITIES, STREAM_PARAMS
+from sitl.personalities import PERSONALITIES
+from sitl.personality import STREAM_PARAMS
 from sitl.sensors import Sensors
 from sitl.setpoints import BadSetpoint, from_actuator_control_target, from_attitude_target
 from sitl.telemetry import SENSOR_STREAMS
@@ -103,7 +104,8 @@ class SitlServer:
         self.plant = Plant.from_airframe(load_airframe(config.airframe_path))
         hover = hover_trim(self.plant, "attitude").u[3]
         self.params = ParamStore(
-            self.personality.params, {"HOVER_THRUST": hover, **config.param_overrides()}
+            self.personality.params,
+            {self.personality.hover_param: hover, **config.param_overrides()},
         )
         self.vehicle = Vehicle(
             self.plant, self.personality, self.params, initial_state(self.plant, config)
@@ -122,6 +124,7 @@ class SitlServer:
         self._answered = False
         self._requested = None  # the message a REQUEST_MESSAGE asked for, sent after its ACK
         self._clock_started = config.clock != "lockstep"
+        self._position_fault = self.vehicle.position_fault()  # last one reported
         self._stop = threading.Event()
         self._handlers = {
             "COMMAND_LONG": self._on_command_long,
@@ -133,6 +136,7 @@ class SitlServer:
             "TIMESYNC": self._on_timesync,
             "SET_ATTITUDE_TARGET": self._on_setpoint,
             "SET_ACTUATOR_CONTROL_TARGET": self._on_setpoint,
+            "SET_GPS_GLOBAL_ORIGIN": self._on_set_origin,
         }
 
     # -- lifecycle ------------------------------------------------------------------
@@ -241,6 +245,8 @@ class SitlServer:
         for name, stream in SENSOR_STREAMS.items():
             if not self._take_due(name):
                 continue
+            if name == "LOCAL_POSITION_NED" and self._position_fault is not None:
+                continue  # the flight controller has no position estimate
             msg = stream.build(self.t_s, self.vehicle, self.sensors)
             tick = tick or name == "ATTITUDE"
             if stream.vision:
@@ -279,8 +285,10 @@ class SitlServer:
 
     def _heartbeat(self):
         v = self.vehicle
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-            M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0
+        base = (
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | v.mode.base_flags
+            | (M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
         )
         if v.in_failsafe:
             status = M.MAV_STATE_CRITICAL
@@ -347,8 +355,31 @@ class SitlServer:
         except BadSetpoint as exc:
             self.bad.record("range", str(exc))
             return
-        self.vehicle.take_setpoint(sp, self.t_s)
+        self.vehicle.take_setpoint(sp, self.personality.setpoint_fault(msg), self.t_s)
+        self._report_events()
         self._answered = True
+
+    def _on_set_origin(self, addr, msg) -> None:
+        if not (abs(msg.latitude) <= 900_000_000 and abs(msg.longitude) <= 1_800_000_000):
+            self.bad.record(
+                "range", f"SET_GPS_GLOBAL_ORIGIN lat {msg.latitude} lon {msg.longitude}"
+            )
+            return
+        if self.vehicle.origin is None:  # like the EKF: the first origin stays
+            self.vehicle.origin = (msg.latitude, msg.longitude, msg.altitude)
+            self._statustext("info", "origin set")
+        lat, lon, alt = self.vehicle.origin
+        self.transport.send(
+            M.MAVLink_gps_global_origin_message(lat, lon, alt, round(self.t_s * 1e6))
+        )
+        self._report_position()
+
+    def _report_position(self) -> None:
+        """A STATUSTEXT whenever the position estimate appears, goes or changes its reason."""
+        fault = self.vehicle.position_fault()
+        if fault != self._position_fault:
+            self._position_fault = fault
+            self._statustext("warning" if fault else "info", fault or "position estimate ok")
 
     def _on_timesync(self, addr, msg) -> None:
         if msg.tc1 == 0:
@@ -391,9 +422,12 @@ class SitlServer:
         stream = next((s for s, p in STREAM_PARAMS.items() if p == name), None)
         if stream is not None:
             self._reschedule(stream)
+        self._report_position()
 
     def _on_set_mode(self, addr, msg) -> None:
-        result = self._set_mode(msg.base_mode, msg.custom_mode)
+        result = self._guarded(
+            M.MAVLINK_MSG_ID_SET_MODE, lambda: self._set_mode(msg.base_mode, msg.custom_mode)
+        )
         self._ack(M.MAVLINK_MSG_ID_SET_MODE, result, msg)
 
     def _on_command_long(self, addr, msg) -> None:
@@ -419,7 +453,9 @@ class SitlServer:
         """Carry out a COMMAND_LONG/INT; return its MAV_RESULT."""
         handler = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
-            M.MAV_CMD_DO_SET_MODE: lambda p: self._set_mode(p[0], p[1]),
+            M.MAV_CMD_DO_SET_MODE: lambda p: self._set_mode(
+                p[0], self.personality.do_set_mode_custom_mode(p)
+            ),
             M.MAV_CMD_NAV_LAND: self._cmd_land,
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
@@ -427,8 +463,12 @@ class SitlServer:
         }.get(command)
         if handler is None:
             return M.MAV_RESULT_UNSUPPORTED
+        return self._guarded(command, lambda: handler(p))
+
+    def _guarded(self, command: int, action) -> int:
+        """Run a command; a refusal is a STATUSTEXT and DENIED, never an exception."""
         try:
-            return handler(p)
+            return action()
         except Refused as exc:
             self._statustext("warning", str(exc))
             return M.MAV_RESULT_DENIED
@@ -489,6 +529,8 @@ class SitlServer:
             self._requested = self._heartbeat()
         elif msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             self._requested = self._sys_status()
+        elif msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED and self._position_fault:
+            raise Refused(f"request message: no position ({self._position_fault})")
         elif _STREAM_BY_ID.get(msg_id) in SENSOR_STREAMS:
             stream = SENSOR_STREAMS[_STREAM_BY_ID[msg_id]]
             self._requested = stream.build(self.t_s, self.vehicle, self.sensors)

@@ -2,14 +2,20 @@
 
 One step order, at every physics chunk: the supervisor (``control_input``,
 the single place that decides what the motors do) picks the model input from
-armed state, mode, setpoint age and failsafe timers; then the model is
-integrated with that input held, then the ground contact is applied.
+armed state, mode, setpoint age, failsafe timers and the personality's rules;
+then the model is integrated with that input held, then the ground contact
+is applied.
 
-Failsafe: in the offboard mode, no valid setpoint for SP_TIMEOUT_S (counted
-from the last setpoint, arming or mode entry, whichever is latest) switches
-to the hold mode (level, altitude held); FS_LAND_DELAY_S later it lands; on
-touchdown in the land mode it disarms.  Disarmed, the motors are commanded
-to stop and setpoints are ignored.
+Setpoint loss: in an offboard mode, no valid setpoint for the personality's
+timeout (counted from the last setpoint, arming or mode entry, whichever is
+latest) triggers its loss action: generic — the hold mode (level, altitude
+held), FS_LAND_DELAY_S later land; ArduPilot — stay, level at the current
+yaw, climb rate 0; PX4 — COM_OBL_RC_ACT.  On touchdown in a land mode it
+disarms.  Disarmed, the motors are commanded to stop and setpoints are not
+flown (PX4 still counts them for its OFFBOARD pre-stream).
+
+Thrust: normalized thrust, or (ArduPilot, GUID_OPTIONS bit 3 clear) a climb
+rate flown by a vertical-speed P loop on top of the attitude loop.
 
 Ground: the ground is the plane Z = 0.  A vehicle at or below it and not
 climbing is put on it: Z = 0, at rest, upright, heading kept.
@@ -26,14 +32,15 @@ from quadpilot.model.airframe import GRAVITY_M_S2
 from quadpilot.model.frames import rotation_ned_frd, wrap_pi
 from quadpilot.model.plant import Plant
 from sitl.params import ParamStore
-from sitl.personality import Mode, Personality
+from sitl.personality import LossAction, Mode, Personality
 from sitl.setpoints import Setpoint
 
 # Hold/land vertical loop: a critically damped 2 rad/s altitude loop and a
-# 3 1/s climb-rate loop, as accelerations scaled by hover thrust / g.
+# 3 1/s climb-rate loop (land, ArduPilot's climb-rate thrust and guided
+# timeout), as accelerations scaled by hover thrust / g.
 HOLD_ALT_GAIN_1_S2 = 4.0
 HOLD_VEL_GAIN_1_S = 4.0
-LAND_VEL_GAIN_1_S = 3.0
+CLIMB_RATE_GAIN_1_S = 3.0
 
 
 class Refused(Exception):
@@ -52,9 +59,15 @@ class Vehicle:
         self.mode: Mode = personality.mode_by_name(personality.initial_mode)
         self.on_ground = self.x[S.Z] >= 0.0
         self.setpoint: Setpoint | None = None
-        self._thrust = params["HOVER_THRUST"]
+        self._thrust = params[personality.hover_param]
         self._alive_since_s = 0.0  # last setpoint, arming or offboard entry
         self._failsafe_since_s: float | None = None
+        self._loss: LossAction | None = None  # the failsafe in progress
+        self._stale = False  # offboard, timed out, loss action "stay level" (ArduPilot)
+        self._fallback: str | None = None  # why the last setpoint is not flown
+        self._stream_since_s: float | None = None  # first setpoint of the unbroken stream
+        self._last_setpoint_s: float | None = None
+        self.origin: tuple[int, int, int] | None = None  # EKF origin (lat, lon degE7, alt mm)
         self._hold_z_m = float(self.x[S.Z])
         self._stop_u = plant.direct.pilot_commands(np.zeros(S.N_ROTORS))
         self.last_input: tuple[str, np.ndarray] = ("direct", self._stop_u)
@@ -65,6 +78,7 @@ class Vehicle:
 
     def arm(self, t_s: float) -> None:
         if not self.armed:
+            self._check_mode_allowed(self.mode, t_s, "arm")
             self.armed = True
             self._alive_since_s = t_s
             self._enter(self.mode, t_s)
@@ -81,21 +95,67 @@ class Vehicle:
 
     def set_mode(self, mode: Mode, t_s: float) -> None:
         if mode != self.mode:
+            if self.armed:
+                self._check_mode_allowed(mode, t_s, "mode change")
+            elif mode.behaviour == "offboard":
+                self._check_prestream(t_s, "mode change")
             self._enter(mode, t_s)
             self.events.append(("info", f"mode {mode.name}"))
 
-    def take_setpoint(self, sp: Setpoint, t_s: float) -> None:
-        """A valid setpoint: proof of life, flown in the offboard mode; ignored disarmed."""
+    def _check_mode_allowed(self, mode: Mode, t_s: float, what: str) -> None:
+        if mode.needs_position:
+            fault = self.position_fault()
+            if fault is not None:
+                raise Refused(f"{what} refused: {mode.name} needs position ({fault})")
+        if mode.behaviour == "offboard":
+            self._check_prestream(t_s, what)
+
+    def _check_prestream(self, t_s: float, what: str) -> None:
+        rule = self.personality.offboard_prestream
+        if rule is None:
+            return
+        gap_s = 1.0 / rule.min_rate_hz
+        last, since = self._last_setpoint_s, self._stream_since_s
+        if last is None or t_s - last > gap_s or last - since <= rule.min_s:
+            raise Refused(
+                f"{what} refused: OFFBOARD needs setpoints > {rule.min_rate_hz:g} Hz "
+                f"for > {rule.min_s:g} s first"
+            )
+
+    def position_fault(self) -> str | None:
+        """Why the flight controller has no position estimate (None: it has one)."""
+        return self.personality.position_fault(self.params, self.origin is not None)
+
+    def take_setpoint(self, sp: Setpoint, fallback: str | None, t_s: float) -> None:
+        """A valid setpoint: proof of life, flown in the offboard mode; ignored disarmed.
+
+        ``fallback`` (the personality's reason not to fly this form) makes the
+        offboard mode level at the current yaw with climb rate 0 instead.
+        """
+        gap_s = (
+            math.inf
+            if self.personality.offboard_prestream is None
+            else (1.0 / self.personality.offboard_prestream.min_rate_hz)
+        )
+        if self._last_setpoint_s is None or t_s - self._last_setpoint_s > gap_s:
+            self._stream_since_s = t_s
+        self._last_setpoint_s = t_s
         if not self.armed:
             return
+        if fallback is not None and fallback != self._fallback:
+            self.events.append(("warning", f"setpoint not flown: {fallback}"))
+        self._fallback = fallback
         self.setpoint = sp
         self._alive_since_s = t_s
+        self._stale = False
         if sp.interface != "direct" and not sp.keep_thrust:
             self._thrust = sp.values[3]
 
     def _enter(self, mode: Mode, t_s: float) -> None:
         self.mode = mode
         self._failsafe_since_s = None
+        self._loss = None
+        self._stale = False
         self._hold_z_m = float(self.x[S.Z])
         if mode.behaviour == "offboard":
             self._alive_since_s = t_s
@@ -111,22 +171,23 @@ class Vehicle:
             return "direct", self._stop_u
         behaviour = self.mode.behaviour
         if behaviour == "offboard":
-            timeout_s = self.params["SP_TIMEOUT_S"]
-            if t_s - self._alive_since_s > timeout_s:
-                self._enter(self.personality.mode_for("hold"), t_s)
-                self._failsafe_since_s = t_s
-                self.events.append(
-                    ("critical", f"setpoint timeout {timeout_s:g} s: failsafe {self.mode.name}")
-                )
+            timeout_s = self.params[self.personality.setpoint_timeout_param]
+            if not self._stale and t_s - self._alive_since_s > timeout_s:
+                self._lose_setpoints(timeout_s, t_s)
                 return self.control_input(t_s)
+            if self._stale or self._fallback is not None:
+                return "attitude", self._level(self._climb_accel(0.0))
             if self.setpoint is not None:
                 return self._fly(self.setpoint)
             return "attitude", self._level(climb_accel_m_s2=0.0)
         if behaviour == "hold":
-            delay_s = self.params["FS_LAND_DELAY_S"]
-            if self._failsafe_since_s is not None and t_s - self._failsafe_since_s >= delay_s:
+            loss = self._loss
+            delay_param = None if loss is None else loss.land_after_param
+            if delay_param is not None and t_s - self._failsafe_since_s >= self.params[delay_param]:
+                delay_s = self.params[delay_param]
                 self._enter(self.personality.mode_for("land"), t_s)
                 self._failsafe_since_s = t_s
+                self._loss = loss
                 self.events.append(("critical", f"failsafe hold {delay_s:g} s: {self.mode.name}"))
                 return self.control_input(t_s)
             z_err = self.x[S.Z] - self._hold_z_m
@@ -138,23 +199,56 @@ class Vehicle:
             self.setpoint = None
             self.events.append(("info", "landed: disarmed"))
             return "direct", self._stop_u
-        vel_err = self.velocity_ned()[2] - self.params["LAND_SPEED_M_S"]
-        return "attitude", self._level(LAND_VEL_GAIN_1_S * vel_err)
+        p = self.personality
+        land_speed_m_s = self.params[p.land_speed_param] * p.land_speed_to_m_s
+        return "attitude", self._level(self._climb_accel(-land_speed_m_s))
+
+    def _lose_setpoints(self, timeout_s: float, t_s: float) -> None:
+        """The personality's loss action, once, when the offboard setpoints stop."""
+        loss = self.personality.loss_action(self.params)
+        name = self.personality.setpoint_timeout_param
+        if loss.mode is None:
+            self._stale = True
+            self.events.append(("warning", f"{name} {timeout_s:g} s: level, climb 0"))
+            return
+        self._enter(self.personality.mode_by_name(loss.mode), t_s)
+        if loss.disarm:
+            self.armed = False
+            self.setpoint = None
+            self.events.append(("critical", f"setpoint timeout {timeout_s:g} s: motors off"))
+            return
+        self._failsafe_since_s = t_s
+        self._loss = loss
+        self.events.append(
+            ("critical", f"setpoint timeout {timeout_s:g} s: failsafe {self.mode.name}")
+        )
 
     def _fly(self, sp: Setpoint) -> tuple[str, np.ndarray]:
         u = np.array(sp.values, float)
         if sp.interface != "direct":
-            u[3] = self._thrust
+            climb_m_s = self.personality.climb_rate_m_s(self.params, self._thrust)
+            if climb_m_s is None:
+                u[3] = self._thrust
+            else:
+                u[3] = self._thrust_for(self._climb_accel(climb_m_s))
         if sp.yaw_rad is not None:
             u[2] = self.plant.attitude_loop.angle_gain_1_s * wrap_pi(sp.yaw_rad - self.x[S.PSI])
         return sp.interface, u
 
-    def _level(self, climb_accel_m_s2: float) -> np.ndarray:
-        """Level attitude, zero yaw rate, thrust for an upward acceleration (NED z error)."""
-        hover = self.params["HOVER_THRUST"]
+    def _climb_accel(self, climb_m_s: float) -> float:
+        """Upward acceleration of the vertical-speed P loop towards a climb rate (up +)."""
+        return CLIMB_RATE_GAIN_1_S * (self.velocity_ned()[2] + climb_m_s)
+
+    def _thrust_for(self, climb_accel_m_s2: float) -> float:
+        """Normalized thrust for an upward acceleration at the current tilt."""
+        hover = self.params[self.personality.hover_param]
         tilt = max(math.cos(self.x[S.PHI]) * math.cos(self.x[S.THETA]), 0.5)
         thrust = hover * (1.0 + climb_accel_m_s2 / GRAVITY_M_S2) / tilt
-        return np.array([0.0, 0.0, 0.0, min(max(thrust, 0.0), 1.0)])
+        return min(max(thrust, 0.0), 1.0)
+
+    def _level(self, climb_accel_m_s2: float) -> np.ndarray:
+        """Level attitude, zero yaw rate, thrust for an upward acceleration (NED z error)."""
+        return np.array([0.0, 0.0, 0.0, self._thrust_for(climb_accel_m_s2)])
 
     # -- physics ------------------------------------------------------------------
 
