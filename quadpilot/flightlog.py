@@ -1,0 +1,139 @@
+"""The flight loop's CSV log: one row per tick, read back for metrics and plots.
+
+First line: ``# `` + a JSON object (interface, input names, trim input and
+input limits, gain file), then a header row and one row per tick with the
+time (s since the first tick), the reference, the estimate, the raw
+measurements, the setpoint sent (absolute, interface units; empty if none),
+the integrator states, the failsafe state and the tick's compute time (µs).
+Metrics are the reproduction issue's, over the ticks flown in the
+``tracking`` state, with the measured position (vision) as the flown one.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+
+import numpy as np
+
+from quadpilot.metrics import TrackingMetrics, tilt_from_euler_rad, tracking_metrics
+
+TRACKING = "tracking"
+MEASURED = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
+
+
+class FlightLogError(ValueError):
+    """A log file that is not a quadpilot flight log."""
+
+
+def columns_for(state_names, input_names, tracked_names) -> list[str]:
+    return [
+        "t_s", "ref_X", "ref_Y", "ref_Z",
+        *(f"est_{n}" for n in state_names),
+        *(f"meas_{n}" for n in MEASURED),
+        *(f"sp_{n}" for n in input_names),
+        *(f"e_I_{n}" for n in tracked_names),
+        *(f"e_II_{n}" for n in tracked_names),
+        "state", "tick_us",
+    ]  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightData:
+    meta: dict
+    columns: dict[str, np.ndarray]  # numeric columns (NaN where empty)
+    state: np.ndarray  # (N,) str
+
+    @classmethod
+    def from_rows(cls, meta: dict, names: list[str], rows: list[list]) -> FlightData:
+        cols = {}
+        for j, name in enumerate(names):
+            if name == "state":
+                continue
+            cols[name] = np.array([_number(r[j]) for r in rows], float)
+        state = np.array([r[names.index("state")] for r in rows], dtype=str)
+        return cls(meta, cols, state)
+
+    def series(self, prefix: str, names) -> np.ndarray:
+        return np.column_stack([self.columns[f"{prefix}{n}"] for n in names])
+
+    def metrics(self) -> TrackingMetrics:
+        keep = self.state == TRACKING
+        if not keep.any():
+            raise FlightLogError("no ticks in the tracking state: nothing to measure")
+        c = {k: v[keep] for k, v in self.columns.items()}
+        limits = np.array(self.meta["input_limits"], float)
+        trim_u = np.array(self.meta["trim_u"], float)
+        u = np.column_stack([c[f"sp_{n}"] for n in self.meta["input_names"]])
+        return tracking_metrics(
+            c["t_s"],
+            np.column_stack([c["meas_X"], c["meas_Y"], c["meas_Z"]]),
+            np.column_stack([c["ref_X"], c["ref_Y"], c["ref_Z"]]),
+            tilt_rad=tilt_from_euler_rad(c["meas_phi"], c["meas_theta"]),
+            speed_m_s=np.column_stack([c["meas_u"], c["meas_v"], c["meas_w"]]),
+            rate_rad_s=np.column_stack([c["meas_P"], c["meas_Q"], c["meas_R"]]),
+            inputs=u - trim_u,
+            input_min=-limits,
+            input_max=limits,
+        )
+
+
+def _number(text) -> float:
+    if text == "" or text is None:
+        return math.nan
+    return float(text)
+
+
+class FlightLogWriter:
+    """Appends rows to a CSV file (opened by ``open``, flushed on ``close``)."""
+
+    def __init__(self, path: str, meta: dict, names: list[str]):
+        self.path, self.meta, self.names = path, meta, names
+        self._file = None
+        self._csv = None
+
+    def open(self) -> None:
+        self._file = open(self.path, "w", newline="")  # noqa: SIM115 — closed in close()
+        self._file.write("# " + json.dumps(self.meta) + "\n")
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(self.names)
+
+    def write(self, row: list) -> None:
+        self._csv.writerow(["" if v is None else (f"{v:.9g}" if isinstance(v, float) else v)
+                            for v in row])  # fmt: skip
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def read_flight_log(path: str) -> FlightData:
+    """A log written by ``FlightLogWriter``; ``FlightLogError`` naming what is wrong."""
+    try:
+        with open(path, newline="") as f:
+            first = f.readline()
+            if not first.startswith("# "):
+                raise FlightLogError(f"{path}: first line is not '# {{json}}' metadata")
+            meta = json.loads(first[2:])
+            reader = csv.reader(f)
+            names = next(reader)
+            rows = [r for r in reader if r]
+    except (OSError, StopIteration, json.JSONDecodeError, csv.Error) as exc:
+        raise FlightLogError(f"{path}: cannot read flight log: {exc}") from None
+    for key in ("input_names", "trim_u", "input_limits"):
+        if key not in meta:
+            raise FlightLogError(f"{path}: metadata lacks {key!r}")
+    missing = {"t_s", "state", "meas_X", "ref_X"} - set(names)
+    if missing:
+        raise FlightLogError(f"{path}: missing columns {sorted(missing)}")
+    bad = next((i for i, r in enumerate(rows) if len(r) != len(names)), None)
+    if bad is not None:
+        raise FlightLogError(f"{path}: row {bad + 1} has {len(rows[bad])} fields, "
+                             f"expected {len(names)}")  # fmt: skip
+    try:
+        return FlightData.from_rows(meta, names, rows)
+    except ValueError as exc:
+        raise FlightLogError(f"{path}: {exc}") from None

@@ -1,0 +1,278 @@
+"""The MAVLink link to one vehicle: connect, identify, command, stream, log.
+
+pymavlink connection strings (``udpin:``, ``udpout:``, ``tcp:``, a serial
+device ``/dev/ttyUSB0,921600``).  ``open`` waits for the vehicle's heartbeat
+from the configured (system, component) id; afterwards only messages from
+the vehicle and the vision source are returned by ``poll`` — anything else is
+counted (``stats``): undecodable bytes as ``garbage``, other ids as
+``foreign``.  Our own HEARTBEAT (an onboard controller) goes out at 1 Hz of
+wall time from ``keepalive``.  Commands wait for their COMMAND_ACK with a
+bounded timeout; what arrives meanwhile is kept for the next ``poll``.
+Every message in and out is written to the ``.tlog`` (pymavlink's format:
+big-endian µs timestamp + the packet), readable by ``mavlogdump.py``.
+Nothing here opens a socket before ``open``.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import select
+import struct
+import time
+
+from quadpilot.link.profiles import VehicleProfile
+from quadpilot.link.wire import mavlink, mavutil
+
+log = logging.getLogger("quadpilot.link")
+
+M = mavlink
+HEARTBEAT_PERIOD_S = 1.0
+DEFAULT_HEARTBEAT_TIMEOUT_S = 10.0
+DEFAULT_COMMAND_TIMEOUT_S = 3.0
+OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
+FORCE_DISARM_MAGIC = 21196
+
+
+def message_id(name: str) -> int:
+    """MAVLink message id of a message name ("ATTITUDE" -> 30)."""
+    return getattr(M, f"MAVLINK_MSG_ID_{name}")
+
+
+class LinkError(Exception):
+    """The link cannot do what was asked; the message names the URL or command."""
+
+
+class NoHeartbeat(LinkError):
+    pass
+
+
+class CommandFailed(LinkError):
+    pass
+
+
+@dataclasses.dataclass
+class LinkStats:
+    """Counters of what came in and went out (mutable runtime state)."""
+
+    received: int = 0  # accepted, from the vehicle or the vision source
+    foreign: int = 0  # valid MAVLink from another (system, component)
+    garbage: int = 0  # undecodable bytes or bad CRC
+    sent: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleStatus:
+    """What the vehicle's latest heartbeat says."""
+
+    armed: bool
+    custom_mode: int
+    system_status: int
+
+
+class VehicleLink:
+    def __init__(
+        self,
+        url: str,
+        profile: VehicleProfile,
+        *,
+        vehicle_id: tuple[int, int] = (1, 1),
+        vision_id: tuple[int, int] | None = None,
+        own_id: tuple[int, int] = OWN_ID,
+        tlog_path: str | None = None,
+    ):
+        self.url = url
+        self.profile = profile
+        self.vehicle_id = vehicle_id
+        self.vision_id = vision_id or vehicle_id
+        self.own_id = own_id
+        self.tlog_path = tlog_path
+        self.stats = LinkStats()
+        self.status: VehicleStatus | None = None
+        self.statustexts: list[str] = []
+        self._conn = None
+        self._tlog = None
+        self._pending: collections.deque = collections.deque()
+        self._next_heartbeat_s = 0.0
+        self._autopilot: int | None = None
+
+    # -- lifecycle --------------------------------------------------------------
+
+    def open(self, heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S) -> None:
+        """Connect and wait for the vehicle's heartbeat (``NoHeartbeat`` naming the URL)."""
+        try:
+            self._conn = mavutil.mavlink_connection(
+                self.url, source_system=self.own_id[0], source_component=self.own_id[1],
+                dialect="ardupilotmega", autoreconnect=False,
+            )  # fmt: skip
+        except Exception as exc:  # pymavlink raises anything from ValueError to OSError
+            raise LinkError(f"cannot open {self.url}: {exc}") from None
+        self._conn.mav.robust_parsing = True
+        if self.tlog_path:
+            self._tlog = open(self.tlog_path, "wb")  # noqa: SIM115 — closed in close()
+        self.keepalive(force=True)
+        deadline = time.monotonic() + heartbeat_timeout_s
+        while self.status is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise NoHeartbeat(
+                    f"no heartbeat from system {self.vehicle_id[0]} component "
+                    f"{self.vehicle_id[1]} on {self.url} within {heartbeat_timeout_s:g} s"
+                )
+            self._pending.extend(self._read(min(remaining, HEARTBEAT_PERIOD_S)))
+            self.keepalive()
+        if self.profile.autopilot is not None and self._autopilot != self.profile.autopilot:
+            raise LinkError(
+                f"{self.url}: vehicle autopilot {self._autopilot} is not a "
+                f"{self.profile.name} vehicle (expected MAV_AUTOPILOT {self.profile.autopilot})"
+            )
+
+    def close(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def __enter__(self) -> VehicleLink:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """Our socket's address (UDP/TCP), e.g. to inject test traffic."""
+        port = getattr(self._conn, "port", None)
+        return port.getsockname() if hasattr(port, "getsockname") else None
+
+    # -- traffic ----------------------------------------------------------------
+
+    def send(self, msg) -> None:
+        self._conn.mav.send(msg)
+        self.stats.sent += 1
+        self._log_packet(msg.get_msgbuf())
+
+    def keepalive(self, force: bool = False) -> None:
+        """Our HEARTBEAT (onboard controller) when 1 s of wall time has passed."""
+        now = time.monotonic()
+        if force or now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + HEARTBEAT_PERIOD_S
+            self.send(
+                M.MAVLink_heartbeat_message(
+                    M.MAV_TYPE_ONBOARD_CONTROLLER,
+                    M.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    M.MAV_STATE_ACTIVE,
+                    3,
+                )  # fmt: skip
+            )
+
+    def poll(self, timeout_s: float) -> list:
+        """Accepted messages waiting (waiting up to ``timeout_s`` for the first)."""
+        if self._pending:
+            out = list(self._pending)
+            self._pending.clear()
+            return out + self._read(0.0)
+        return self._read(timeout_s)
+
+    def push_back(self, msgs) -> None:
+        """Return messages to the front of the queue, for the next ``poll``."""
+        self._pending.extendleft(reversed(list(msgs)))
+
+    def _read(self, timeout_s: float) -> list:
+        out = []
+        conn = self._conn
+        waited = False
+        while True:
+            msg = conn.recv_msg()
+            if msg is None:
+                if out or waited or timeout_s <= 0:
+                    return out
+                waited = True
+                if conn.fd is not None:
+                    select.select([conn.fd], [], [], timeout_s)
+                else:
+                    conn.select(timeout_s)
+                continue
+            if self._accept(msg):
+                out.append(msg)
+
+    def _accept(self, msg) -> bool:
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            self.stats.garbage += 1
+            log.warning("dropped undecodable MAVLink data: %s", getattr(msg, "reason", kind))
+            return False
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if source != self.vehicle_id and source != self.vision_id:
+            self.stats.foreign += 1
+            return False
+        self.stats.received += 1
+        self._log_packet(msg.get_msgbuf())
+        if kind == "HEARTBEAT" and source == self.vehicle_id:
+            self._autopilot = msg.autopilot
+            self.status = VehicleStatus(
+                armed=bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED),
+                custom_mode=msg.custom_mode,
+                system_status=msg.system_status,
+            )
+        elif kind == "STATUSTEXT":
+            self.statustexts.append(msg.text)
+            log.info("vehicle: %s", msg.text)
+        return True
+
+    def _log_packet(self, buf) -> None:
+        if self._tlog is not None:
+            usec = int(time.time() * 1e6) & ~3
+            self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
+
+    # -- commands ---------------------------------------------------------------
+
+    def command(self, command: int, *params: float, timeout_s=DEFAULT_COMMAND_TIMEOUT_S):
+        """COMMAND_LONG to the vehicle; its COMMAND_ACK, or ``CommandFailed``."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.send(M.MAVLink_command_long_message(*self.vehicle_id, command, 0, *p))
+        deadline = time.monotonic() + timeout_s
+        name = M.enums["MAV_CMD"][command].name if command in M.enums["MAV_CMD"] else command
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise CommandFailed(f"{name}: no COMMAND_ACK from {self.url} in {timeout_s:g} s")
+            msgs = self._read(remaining)
+            for i, msg in enumerate(msgs):
+                if msg.get_type() == "COMMAND_ACK" and msg.command == command:
+                    self._pending.extend(msgs[i + 1 :])
+                    if msg.result != M.MAV_RESULT_ACCEPTED:
+                        result = M.enums["MAV_RESULT"][msg.result].name
+                        raise CommandFailed(f"{name} refused by the vehicle: {result}")
+                    return msg
+                self._pending.append(msg)
+
+    def set_message_rate(self, name: str, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL for a message by name; rate 0 turns the stream off."""
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1
+        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, message_id(name), interval_us)
+
+    def request_message(self, name: str) -> None:
+        """REQUEST_MESSAGE: one sample now (e.g. the state before a lockstep clock starts)."""
+        self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name))
+
+    def arm(self) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def disarm(self, force: bool = False) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM_MAGIC if force else 0)
+
+    def enter_setpoint_mode(self) -> None:
+        """The profile's mode that flies companion setpoints (SITL OFFBOARD, ...)."""
+        self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.setpoint_mode)
+
+    def land(self) -> None:
+        self.command(M.MAV_CMD_NAV_LAND)
+
+    def target(self) -> tuple[int, int]:
+        return self.vehicle_id

@@ -1,0 +1,137 @@
+"""MAVLink sensor messages as tagged, checked ``Measurement`` values.
+
+One small decoder per message: ATTITUDE (φ θ ψ, P Q R body FRD),
+VISION_POSITION_ESTIMATE (X Y Z NED), ODOMETRY (velocity in body FRD when
+child_frame_id is MAV_FRAME_BODY_FRD) and VISION_SPEED_ESTIMATE (NED
+velocity, rotated into body axes with the latest attitude: v_frd = Rᵀ v_ned).
+Each stream's timestamp (s, the sender's clock) must increase: an equal one
+is a duplicate, a smaller one out of order; a vision value older than
+``max_age_s`` behind the latest attitude is stale; a non-finite field is
+rejected.  Every rejection raises ``Rejected`` with a one-line reason and is
+counted per reason in ``rejected``.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+from types import MappingProxyType
+
+import numpy as np
+
+from quadpilot.model.frames import rotation_ned_frd
+
+ATTITUDE, POSITION, VELOCITY = "attitude", "vision_position", "body_velocity"
+VELOCITY_SOURCES = ("ODOMETRY", "VISION_SPEED_ESTIMATE")
+MAV_FRAME_BODY_FRD = 12
+DEFAULT_MAX_AGE_S = 0.5
+
+
+class Rejected(ValueError):
+    """A sensor message that must not reach the filter; ``reason`` is its counter key."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+@dataclasses.dataclass(frozen=True)
+class Measurement:
+    """Named values (SI, NED/FRD) of one message, stamped with the sender's time."""
+
+    kind: str  # ATTITUDE | POSITION | VELOCITY
+    time_s: float
+    values: MappingProxyType  # name -> float, names from quadpilot.model.state
+
+    def __post_init__(self):
+        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
+
+
+class MeasurementDecoder:
+    """Runtime state of decoding: the last timestamp per stream and the latest attitude."""
+
+    def __init__(self, velocity_source: str = "ODOMETRY", max_age_s: float = DEFAULT_MAX_AGE_S):
+        if velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(f"velocity source {velocity_source!r}: expected one of "
+                             f"{', '.join(VELOCITY_SOURCES)}")  # fmt: skip
+        self.velocity_source = velocity_source
+        self.max_age_s = max_age_s
+        self._decoders = {
+            "ATTITUDE": self._attitude,
+            "VISION_POSITION_ESTIMATE": self._vision_position,
+            velocity_source: (
+                self._odometry if velocity_source == "ODOMETRY" else self._vision_speed
+            ),
+        }
+        self._last_time_s: dict[str, float] = {}
+        self.attitude: Measurement | None = None
+        self.rejected: collections.Counter[str] = collections.Counter()
+
+    def handles(self, msg_type: str) -> bool:
+        return msg_type in self._decoders
+
+    def decode(self, msg) -> Measurement:
+        """The measurement in ``msg`` (a type ``handles``), or raise ``Rejected``."""
+        kind = msg.get_type()
+        try:
+            m = self._decoders[kind](msg)
+            self._check_time(kind, m)
+        except Rejected as exc:
+            self.rejected[exc.reason] += 1
+            raise
+        self._last_time_s[kind] = m.time_s
+        if m.kind == ATTITUDE:
+            self.attitude = m
+        return m
+
+    def _check_time(self, kind: str, m: Measurement) -> None:
+        last = self._last_time_s.get(kind)
+        if last is not None and m.time_s == last:
+            raise Rejected("duplicate", f"{kind}: duplicate timestamp {m.time_s:.6f} s")
+        if last is not None and m.time_s < last:
+            raise Rejected(
+                "out_of_order", f"{kind}: timestamp {m.time_s:.6f} s before {last:.6f} s"
+            )
+        if m.kind != ATTITUDE and self.attitude is not None:
+            age_s = self.attitude.time_s - m.time_s
+            if age_s > self.max_age_s:
+                raise Rejected("stale", f"{kind}: {age_s:.3f} s older than the attitude")
+
+    def _attitude(self, msg) -> Measurement:
+        values = {"phi": msg.roll, "theta": msg.pitch, "psi": msg.yaw,
+                  "P": msg.rollspeed, "Q": msg.pitchspeed, "R": msg.yawspeed}  # fmt: skip
+        return _measurement("ATTITUDE", ATTITUDE, msg.time_boot_ms * 1e-3, values)
+
+    def _vision_position(self, msg) -> Measurement:
+        values = {"X": msg.x, "Y": msg.y, "Z": msg.z}
+        return _measurement("VISION_POSITION_ESTIMATE", POSITION, msg.usec * 1e-6, values)
+
+    def _odometry(self, msg) -> Measurement:
+        if msg.child_frame_id != MAV_FRAME_BODY_FRD:
+            raise Rejected(
+                "frame", f"ODOMETRY child_frame_id {msg.child_frame_id}: expected BODY_FRD (12)"
+            )
+        values = {"u": msg.vx, "v": msg.vy, "w": msg.vz}
+        return _measurement("ODOMETRY", VELOCITY, msg.time_usec * 1e-6, values)
+
+    def _vision_speed(self, msg) -> Measurement:
+        vel_ned = (msg.x, msg.y, msg.z)
+        _check_finite("VISION_SPEED_ESTIMATE", dict(zip("xyz", vel_ned)))
+        if self.attitude is None:
+            raise Rejected("no_attitude", "VISION_SPEED_ESTIMATE: no attitude yet to rotate it")
+        a = self.attitude.values
+        vel_frd = rotation_ned_frd(a["phi"], a["theta"], a["psi"]).T @ np.array(vel_ned)
+        values = dict(zip(("u", "v", "w"), (float(v) for v in vel_frd)))
+        return _measurement("VISION_SPEED_ESTIMATE", VELOCITY, msg.usec * 1e-6, values)
+
+
+def _check_finite(kind: str, values: dict[str, float]) -> None:
+    bad = {k: v for k, v in values.items() if not math.isfinite(v)}
+    if bad:
+        raise Rejected("non_finite", f"{kind}: non-finite {bad}")
+
+
+def _measurement(kind: str, tag: str, time_s: float, values: dict[str, float]) -> Measurement:
+    _check_finite(kind, values)
+    return Measurement(tag, float(time_s), {k: float(v) for k, v in values.items()})
