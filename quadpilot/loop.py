@@ -230,6 +230,10 @@ class FlightLoop:
                 self._csv.close()
         return self.state
 
+    def latest_row(self) -> dict:
+        """The last logged tick as column name -> value (empty before tick 0)."""
+        return dict(zip(self._names, self.rows[-1])) if self.rows else {}
+
     def record(self) -> FlightData:
         return FlightData.from_rows(self.meta, self._names, self.rows)
 

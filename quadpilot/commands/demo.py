@@ -1,0 +1,139 @@
+"""The main demo: the built-in SITL in lockstep, the descending spiral flown with
+the double integrator over MAVLink on 127.0.0.1, the metrics table, plots.
+
+Starts ``python -m sitl`` in a subprocess (lockstep clock, hover start high
+enough that the trajectory never reaches the ground, a free port), flies the
+trajectory with ``quadpilot fly``'s loop, lands, and stops the SITL.  Writes
+into --out: metrics.json, tracking_error.png, track_3d.png, flight.csv,
+flight.tlog and sitl.log.  Same trajectory, integrator, interface, noise and
+--json options, and the same metric keys, as ``quadpilot simulate``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+
+from quadpilot.commands.simulate import add_flight_arguments
+
+HELP = "fly the descending spiral over MAVLink against the built-in SITL (lockstep) and plot it"
+CLEARANCE_M = 2.0  # lowest point of the trajectory above the ground
+SITL_START_TIMEOUT_S = 30.0
+SITL_STOP_TIMEOUT_S = 5.0
+PROGRESS_EVERY_S = 5.0
+_LISTENING = re.compile(r"listening on 127\.0\.0\.1:(\d+)")
+
+
+def add_arguments(p) -> None:
+    add_flight_arguments(p)
+    p.add_argument("--out", default=os.path.join("out", "demo"), metavar="DIR",
+                   help="output directory (default: out/demo)")  # fmt: skip
+
+
+def start_height_m(trajectory_spec: str, duration_s: float) -> float:
+    """Height (m, up) at which the trajectory's lowest point is CLEARANCE_M above ground."""
+    import numpy as np
+
+    from quadpilot.commands.simulate import parse_reference
+
+    traj = parse_reference(trajectory_spec, (0.0, 0.0, 0.0))
+    lowest_down_m = max(float(traj.position_ned_m(t)[2]) for t in np.linspace(0, duration_s, 301))
+    return max(lowest_down_m, 0.0) + CLEARANCE_M
+
+
+def start_sitl(args, height_m: float, log_path: str) -> tuple[subprocess.Popen, int]:
+    """The SITL subprocess and its UDP port (read from its log)."""
+    from quadpilot.cli import UserError
+
+    cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--clock", "lockstep",
+           "--start", "hover", "--start-ned", f"0,0,{-height_m:g}", "--seed", str(args.seed),
+           "--noise", args.noise, "--wind", args.noise, "--log-level", "info"]  # fmt: skip
+    if args.airframe:
+        cmd += ["--airframe", args.airframe]
+    log_file = open(log_path, "w")  # noqa: SIM115 — the child writes it until stopped
+    proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
+    log_file.close()
+    deadline = time.monotonic() + SITL_START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        with open(log_path) as f:
+            found = _LISTENING.search(f.read())
+        if found:
+            return proc, int(found.group(1))
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    stop_sitl(proc)
+    raise UserError(f"the SITL did not start within {SITL_START_TIMEOUT_S:g} s (see {log_path})")
+
+
+def stop_sitl(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(SITL_STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(SITL_STOP_TIMEOUT_S)
+
+
+def _progress(duration_s: float):
+    state = {"next_s": 0.0}
+
+    def on_tick(loop) -> None:
+        row = loop.latest_row()
+        if row and loop.t_s + 1e-9 >= state["next_s"]:
+            err = sum((row[f"meas_{a}"] - row[f"ref_{a}"]) ** 2 for a in "XYZ") ** 0.5
+            shown = f"error {err * 100:6.2f} cm" if loop.state == "tracking" else loop.state
+            print(
+                f"  t = {loop.t_s:5.1f} / {duration_s:g} s   {shown}", file=sys.stderr, flush=True
+            )
+            state["next_s"] += PROGRESS_EVERY_S
+
+    return on_tick
+
+
+def run(args) -> int:
+    from quadpilot.closedloop import PAPER_INITIAL_ERROR
+    from quadpilot.commands.fly import fly, report_flight
+    from quadpilot.commands.report import write_plots
+    from quadpilot.commands.simulate import load_design
+    from quadpilot.link.profiles import SITL
+    from quadpilot.loop import LoopConfig
+
+    wall0 = time.monotonic()
+    _, gains = load_design(args)
+    height_m = start_height_m(args.trajectory, args.duration)
+    os.makedirs(args.out, exist_ok=True)
+    what = f"{args.interface} interface, {args.integrators} integrators, {args.duration:g} s"
+    print(f"demo: SITL in lockstep, {args.trajectory} from {height_m:g} m, {what}", file=sys.stderr)
+    proc, port = start_sitl(args, height_m, os.path.join(args.out, "sitl.log"))
+    try:
+        loop = fly(
+            f"udpout:127.0.0.1:{port}", SITL, gains, args.trajectory,
+            duration_s=args.duration, log_dir=args.out,
+            config=LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR)),
+            on_tick=None if args.json else _progress(args.duration),
+        )  # fmt: skip
+    finally:
+        stop_sitl(proc)
+    metrics = report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
+    paths = write_plots(loop.record(), args.out)
+    summary = {
+        "metrics": metrics,
+        "interface": args.interface, "integrators": args.integrators,
+        "trajectory": args.trajectory, "duration_s": args.duration, "noise": args.noise,
+        "seed": args.seed, "start_height_m": height_m, "final_state": loop.state,
+        "transitions": [vars(tr) for tr in loop.transitions],
+        "setpoints_sent": loop.setpoints_sent, "wall_s": time.monotonic() - wall0,
+    }  # fmt: skip
+    paths.append(os.path.join(args.out, "metrics.json"))
+    with open(paths[-1], "w") as f:
+        json.dump(summary, f, indent=2)
+    if not args.json:
+        for path in paths:
+            print(f"wrote {path}")
+    return 0

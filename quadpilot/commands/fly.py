@@ -1,0 +1,135 @@
+"""Fly a reference trajectory on a MAVLink vehicle: the companion-computer job.
+
+Connects (pymavlink connection string), waits for the vehicle's heartbeat,
+sets the stream rates, arms, enters the vehicle's setpoint mode and runs the
+Kalman filter and LQ servo at the gain file's rate, ticked by the vehicle's
+ATTITUDE stream.  Failsafes: vision lost → level hold, then land; estimate
+outside the box → land; attitude stream lost → stop commanding.  At the end
+(or on Ctrl-C) it lands and waits for the vehicle to disarm.  With --log it
+writes flight.tlog (all MAVLink traffic) and flight.csv (one row per tick);
+``quadpilot report DIR/flight.csv`` turns the CSV into plots and metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+
+from quadpilot.commands.simulate import add_flight_arguments, positive
+
+HELP = "fly a trajectory on a MAVLink vehicle (SITL, ArduPilot, PX4) and print tracking metrics"
+log = logging.getLogger("quadpilot.fly")
+
+
+def _ids(text: str) -> tuple[int, int]:
+    try:
+        sysid, compid = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SYSID,COMPID, got {text!r}") from None
+    if not (1 <= sysid <= 255 and 0 <= compid <= 255):
+        raise argparse.ArgumentTypeError(f"ids {text!r}: system 1..255, component 0..255")
+    return sysid, compid
+
+
+def add_link_arguments(p: argparse.ArgumentParser) -> None:
+    """Options for the vehicle link and the loop's failsafes (shared with demo)."""
+    p.add_argument("--vision-timeout", type=positive, default=0.5, metavar="S",
+                   help="vision silence before the level-hold failsafe (default: 0.5)")  # fmt: skip
+    p.add_argument("--log", metavar="DIR", help="write DIR/flight.tlog and DIR/flight.csv")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_flight_arguments(p)
+    p.add_argument("--connect", required=True, metavar="URL",
+                   help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, "
+                        "tcp:HOST:PORT or a serial device DEV,BAUD")  # fmt: skip
+    p.add_argument("--vehicle", choices=("sitl", "ardupilot", "px4"), default="sitl",
+                   help="flight stack on the other end (default: sitl)")  # fmt: skip
+    p.add_argument("--vehicle-id", type=_ids, default=(1, 1), metavar="SYS,COMP",
+                   help="the vehicle's system and component id (default: 1,1)")  # fmt: skip
+    p.add_argument("--vision-id", type=_ids, metavar="SYS,COMP",
+                   help="the vision source's ids (default: the vehicle's)")  # fmt: skip
+    add_link_arguments(p)
+
+
+def profile_for(vehicle: str):
+    from quadpilot.cli import UserError
+    from quadpilot.link.profiles import PROFILES
+
+    if vehicle not in PROFILES:
+        raise UserError(f"--vehicle {vehicle}: not supported yet (only: {', '.join(PROFILES)})")
+    return PROFILES[vehicle]
+
+
+def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, config=None,
+        vehicle_id=(1, 1), vision_id=None, on_tick=None):  # fmt: skip
+    """Connect, fly ``trajectory_spec`` for ``duration_s``, land; the finished FlightLoop.
+
+    Link failures become ``UserError`` naming the URL; Ctrl-C lands first.
+    """
+    from quadpilot.cli import UserError
+    from quadpilot.commands.simulate import parse_reference
+    from quadpilot.link.connection import LinkError, VehicleLink
+    from quadpilot.loop import FlightLoop, LoopConfig, LoopError
+
+    parse_reference(trajectory_spec, (0.0, 0.0, 0.0))  # a bad spec fails before connecting
+    tlog = csv_path = None
+    if log_dir:
+        os.makedirs(log_dir, exist_ok=True)
+        tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
+    link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog)
+    loop = None
+    try:
+        link.open()
+        loop = FlightLoop(
+            link, gains, lambda start: parse_reference(trajectory_spec, start),
+            config or LoopConfig(), csv_path=csv_path, on_tick=on_tick,
+        )  # fmt: skip
+        loop.start()
+        try:
+            loop.run(duration_s)
+        finally:  # also on Ctrl-C: land and disarm
+            loop.finish()
+    except (LinkError, LoopError) as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        link.close()
+    return loop
+
+
+def report_flight(loop, args, name: str) -> dict:
+    """Print the metrics table (or one JSON object) of a finished flight; the metrics dict."""
+    from quadpilot.metrics import format_table
+
+    metrics = loop.record().metrics()
+    if args.json:
+        json.dump(metrics.to_dict(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_table({name: metrics}))
+        for tr in loop.transitions:
+            print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
+    return metrics.to_dict()
+
+
+def run(args) -> int:
+    from quadpilot.cli import UserError
+    from quadpilot.commands.simulate import load_design
+    from quadpilot.loop import LoopConfig
+
+    if args.noise != "none":
+        raise UserError("--noise: a real vehicle brings its own noise (set it in the SITL)")
+    profile = profile_for(args.vehicle)
+    if not profile.supports(args.interface):
+        raise UserError(f"--interface {args.interface}: {profile.name} does not accept it")
+    _, gains = load_design(args)
+    loop = fly(
+        args.connect, profile, gains, args.trajectory, duration_s=args.duration,
+        log_dir=args.log, config=LoopConfig(vision_timeout_s=args.vision_timeout),
+        vehicle_id=args.vehicle_id, vision_id=args.vision_id,
+    )  # fmt: skip
+    report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
+    return 0
