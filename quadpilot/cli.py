@@ -17,6 +17,9 @@ COMMANDS: dict[str, str] = {
     "simulate": "quadpilot.commands.simulate",
     "motions": "quadpilot.commands.motions",
     "sitl": "quadpilot.commands.sitl",
+    "fly": "quadpilot.commands.fly",
+    "demo": "quadpilot.commands.demo",
+    "report": "quadpilot.commands.report",
 }
 
 
