@@ -368,11 +368,11 @@ class SitlServer:
         if self.vehicle.origin is None:  # like the EKF: the first origin stays
             self.vehicle.origin = (msg.latitude, msg.longitude, msg.altitude)
             self._statustext("info", "origin set")
+        self._report_position()
         lat, lon, alt = self.vehicle.origin
         self.transport.send(
             M.MAVLink_gps_global_origin_message(lat, lon, alt, round(self.t_s * 1e6))
         )
-        self._report_position()
 
     def _report_position(self) -> None:
         """A STATUSTEXT whenever the position estimate appears, goes or changes its reason."""

@@ -35,12 +35,15 @@ from sitl.params import ParamStore
 from sitl.personality import LossAction, Mode, Personality
 from sitl.setpoints import Setpoint
 
-# Hold/land vertical loop: a critically damped 2 rad/s altitude loop and a
-# 3 1/s climb-rate loop (land, ArduPilot's climb-rate thrust and guided
-# timeout), as accelerations scaled by hover thrust / g.
+# Vertical loops, as accelerations scaled by hover thrust / g: hold and
+# climb-rate tracking (ArduPilot's climb-rate thrust and guided timeout) are a
+# critically damped 2 rad/s loop on an altitude reference that moves at the
+# commanded climb rate (so drag leaves no climb-rate error), kept within
+# CLIMB_REF_MAX_M of the vehicle; land is a 3 1/s climb-rate loop.
 HOLD_ALT_GAIN_1_S2 = 4.0
 HOLD_VEL_GAIN_1_S = 4.0
-CLIMB_RATE_GAIN_1_S = 3.0
+CLIMB_REF_MAX_M = 1.0
+LAND_VEL_GAIN_1_S = 3.0
 
 
 class Refused(Exception):
@@ -68,7 +71,8 @@ class Vehicle:
         self._stream_since_s: float | None = None  # first setpoint of the unbroken stream
         self._last_setpoint_s: float | None = None
         self.origin: tuple[int, int, int] | None = None  # EKF origin (lat, lon degE7, alt mm)
-        self._hold_z_m = float(self.x[S.Z])
+        self._hold_z_m = float(self.x[S.Z])  # altitude reference, NED m
+        self._hold_t_s = 0.0  # when it was last moved
         self._stop_u = plant.direct.pilot_commands(np.zeros(S.N_ROTORS))
         self.last_input: tuple[str, np.ndarray] = ("direct", self._stop_u)
         self.last_disturbance: np.ndarray | None = None
@@ -78,7 +82,7 @@ class Vehicle:
 
     def arm(self, t_s: float) -> None:
         if not self.armed:
-            self._check_mode_allowed(self.mode, t_s, "arm")
+            self._check_mode_allowed(self.mode, t_s, "PreArm")
             self.armed = True
             self._alive_since_s = t_s
             self._enter(self.mode, t_s)
@@ -96,21 +100,22 @@ class Vehicle:
     def set_mode(self, mode: Mode, t_s: float) -> None:
         if mode != self.mode:
             if self.armed:
-                self._check_mode_allowed(mode, t_s, "mode change")
+                self._check_mode_allowed(mode, t_s, "Mode change")
             elif mode.behaviour == "offboard":
-                self._check_prestream(t_s, "mode change")
+                self._check_prestream(t_s)
             self._enter(mode, t_s)
             self.events.append(("info", f"mode {mode.name}"))
 
     def _check_mode_allowed(self, mode: Mode, t_s: float, what: str) -> None:
+        """Refuse (STATUSTEXT "<what>: <reason>", at most 50 characters) if ``mode`` cannot fly."""
         if mode.needs_position:
             fault = self.position_fault()
             if fault is not None:
-                raise Refused(f"{what} refused: {mode.name} needs position ({fault})")
+                raise Refused(f"{what}: {fault}")
         if mode.behaviour == "offboard":
-            self._check_prestream(t_s, what)
+            self._check_prestream(t_s)
 
-    def _check_prestream(self, t_s: float, what: str) -> None:
+    def _check_prestream(self, t_s: float) -> None:
         rule = self.personality.offboard_prestream
         if rule is None:
             return
@@ -118,8 +123,7 @@ class Vehicle:
         last, since = self._last_setpoint_s, self._stream_since_s
         if last is None or t_s - last > gap_s or last - since <= rule.min_s:
             raise Refused(
-                f"{what} refused: OFFBOARD needs setpoints > {rule.min_rate_hz:g} Hz "
-                f"for > {rule.min_s:g} s first"
+                f"OFFBOARD: need >{rule.min_rate_hz:g} Hz setpoints for >{rule.min_s:g} s"
             )
 
     def position_fault(self) -> str | None:
@@ -143,7 +147,7 @@ class Vehicle:
         if not self.armed:
             return
         if fallback is not None and fallback != self._fallback:
-            self.events.append(("warning", f"setpoint not flown: {fallback}"))
+            self.events.append(("warning", f"not flown: {fallback}"))
         self._fallback = fallback
         self.setpoint = sp
         self._alive_since_s = t_s
@@ -157,6 +161,7 @@ class Vehicle:
         self._loss = None
         self._stale = False
         self._hold_z_m = float(self.x[S.Z])
+        self._hold_t_s = t_s
         if mode.behaviour == "offboard":
             self._alive_since_s = t_s
 
@@ -176,9 +181,9 @@ class Vehicle:
                 self._lose_setpoints(timeout_s, t_s)
                 return self.control_input(t_s)
             if self._stale or self._fallback is not None:
-                return "attitude", self._level(self._climb_accel(0.0))
+                return "attitude", self._level(self._track_climb(0.0, t_s))
             if self.setpoint is not None:
-                return self._fly(self.setpoint)
+                return self._fly(self.setpoint, t_s)
             return "attitude", self._level(climb_accel_m_s2=0.0)
         if behaviour == "hold":
             loss = self._loss
@@ -190,9 +195,7 @@ class Vehicle:
                 self._loss = loss
                 self.events.append(("critical", f"failsafe hold {delay_s:g} s: {self.mode.name}"))
                 return self.control_input(t_s)
-            z_err = self.x[S.Z] - self._hold_z_m
-            accel = HOLD_ALT_GAIN_1_S2 * z_err + HOLD_VEL_GAIN_1_S * self.velocity_ned()[2]
-            return "attitude", self._level(accel)
+            return "attitude", self._level(self._track_climb(0.0, t_s))
         # land
         if self.on_ground:
             self.armed = False
@@ -201,7 +204,8 @@ class Vehicle:
             return "direct", self._stop_u
         p = self.personality
         land_speed_m_s = self.params[p.land_speed_param] * p.land_speed_to_m_s
-        return "attitude", self._level(self._climb_accel(-land_speed_m_s))
+        vel_err = self.velocity_ned()[2] - land_speed_m_s
+        return "attitude", self._level(LAND_VEL_GAIN_1_S * vel_err)
 
     def _lose_setpoints(self, timeout_s: float, t_s: float) -> None:
         """The personality's loss action, once, when the offboard setpoints stop."""
@@ -223,21 +227,27 @@ class Vehicle:
             ("critical", f"setpoint timeout {timeout_s:g} s: failsafe {self.mode.name}")
         )
 
-    def _fly(self, sp: Setpoint) -> tuple[str, np.ndarray]:
+    def _fly(self, sp: Setpoint, t_s: float) -> tuple[str, np.ndarray]:
         u = np.array(sp.values, float)
         if sp.interface != "direct":
             climb_m_s = self.personality.climb_rate_m_s(self.params, self._thrust)
             if climb_m_s is None:
                 u[3] = self._thrust
             else:
-                u[3] = self._thrust_for(self._climb_accel(climb_m_s))
+                u[3] = self._thrust_for(self._track_climb(climb_m_s, t_s))
         if sp.yaw_rad is not None:
             u[2] = self.plant.attitude_loop.angle_gain_1_s * wrap_pi(sp.yaw_rad - self.x[S.PSI])
         return sp.interface, u
 
-    def _climb_accel(self, climb_m_s: float) -> float:
-        """Upward acceleration of the vertical-speed P loop towards a climb rate (up +)."""
-        return CLIMB_RATE_GAIN_1_S * (self.velocity_ned()[2] + climb_m_s)
+    def _track_climb(self, climb_m_s: float, t_s: float) -> float:
+        """Upward acceleration to follow a climb rate (m/s, up +); 0 holds the reference."""
+        z = float(self.x[S.Z])
+        if climb_m_s != 0.0:
+            ref = self._hold_z_m - climb_m_s * (t_s - self._hold_t_s)
+            self._hold_z_m = min(max(ref, z - CLIMB_REF_MAX_M), z + CLIMB_REF_MAX_M)
+        self._hold_t_s = t_s
+        z_err = z - self._hold_z_m
+        return HOLD_ALT_GAIN_1_S2 * z_err + HOLD_VEL_GAIN_1_S * (self.velocity_ned()[2] + climb_m_s)
 
     def _thrust_for(self, climb_accel_m_s2: float) -> float:
         """Normalized thrust for an upward acceleration at the current tilt."""

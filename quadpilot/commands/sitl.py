@@ -17,14 +17,16 @@ from quadpilot.cli import UserError
 
 HELP = "run the simulated MAVLink vehicle (real time or lockstep)"
 
-# CLI flag -> vehicle parameter (the parameter table holds the defaults).
+# CLI flag -> vehicle parameter (the parameter table holds the defaults);
+# None: the personality's own setpoint-timeout parameter.
 _PARAM_FLAGS = {
-    "setpoint_timeout_s": "SP_TIMEOUT_S",
+    "setpoint_timeout_s": None,
     "land_delay_s": "FS_LAND_DELAY_S",
     "lockstep_wait_s": "LOCKSTEP_WAIT_S",
     "vision_latency_ms": "VIS_LATENCY_MS",
     "vision_drop_pct": "VIS_DROP_PCT",
 }
+PERSONALITY_NAMES = ("generic", "ardupilot", "px4")  # sitl.personalities.PERSONALITIES
 _STREAM_NAMES = (
     "ATTITUDE", "VISION_POSITION_ESTIMATE", "VISION_SPEED_ESTIMATE", "ODOMETRY",
     "LOCAL_POSITION_NED", "HIGHRES_IMU", "SYS_STATUS", "HEARTBEAT",
@@ -134,13 +136,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--setpoint-timeout-s",
         type=float,
         default=None,
-        help="setpoint loss before the level-hold failsafe (default: parameter, 0.5 s)",
+        help="setpoint loss before the loss action: the personality's parameter SP_TIMEOUT_S "
+        "(generic, 0.5 s), GUID_TIMEOUT (ardupilot, 3 s) or COM_OF_LOSS_T (px4, 1 s)",
     )
     a(
         "--land-delay-s",
         type=float,
         default=None,
-        help="failsafe level hold before landing (default: parameter, 3 s)",
+        help="generic personality: failsafe level hold before landing (default: parameter, 3 s)",
     )
     a(
         "--lockstep-wait-s",
@@ -158,8 +161,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a(
         "--personality",
+        choices=PERSONALITY_NAMES,
         default="generic",
-        help="autopilot personality on the wire (default: %(default)s)",
+        help="autopilot on the wire: HEARTBEAT identity, custom modes, parameters and "
+        "companion rules of ArduPilot Copter or PX4 (see the sitl package docstring) "
+        "(default: %(default)s)",
     )
     a("--airframe", default=None, metavar="TOML", help="airframe file (default: shipped one)")
     a(
@@ -193,7 +199,11 @@ def _pairs(items: list[str], flag: str) -> list[tuple[str, float]]:
 def build_config(args: argparse.Namespace):
     """SitlConfig from parsed arguments; raises UserError naming the bad option."""
     from sitl.config import ConfigError, SitlConfig
+    from sitl.personalities import PERSONALITIES
     from sitl.personality import STREAM_PARAMS
+
+    personality = PERSONALITIES[args.personality]
+    names = {spec.name for spec in personality.params}
 
     params: dict[str, float] = {}
     for name, hz in _pairs(args.rate, "--rate"):
@@ -203,8 +213,13 @@ def build_config(args: argparse.Namespace):
             )
         params[STREAM_PARAMS[name]] = hz
     for flag, param in _PARAM_FLAGS.items():
-        if getattr(args, flag) is not None:
-            params[param] = getattr(args, flag)
+        if getattr(args, flag) is None:
+            continue
+        param = param or personality.setpoint_timeout_param
+        if param not in names:
+            option = "--" + flag.replace("_", "-")
+            raise UserError(f"{option}: the {personality.name} personality has no {param}")
+        params[param] = getattr(args, flag)
     params.update(_pairs(args.param, "--param"))
     if args.start_ned is None:
         start_ned = (0.0, 0.0, -1.0 if args.start == "hover" else 0.0)

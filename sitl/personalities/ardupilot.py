@@ -78,30 +78,30 @@ def climb_rate_m_s(params: Mapping[str, float], thrust: float) -> float | None:
 
 def setpoint_fault(msg) -> str | None:
     if msg.get_type() != "SET_ATTITUDE_TARGET":
-        return f"{msg.get_type()} is no guided setpoint"
+        return f"{msg.get_type()}: not guided"
     mask = msg.type_mask
     if mask & IGNORE_THRUST:
-        return f"SET_ATTITUDE_TARGET type_mask {mask}: thrust ignored"
+        return f"type_mask {mask}: thrust ignored"
     if mask & _RATE_BITS not in (0, _RATE_BITS):
-        return f"SET_ATTITUDE_TARGET type_mask {mask}: only some body rates"
+        return f"type_mask {mask}: only some body rates"
     return None
 
 
 def position_fault(params: Mapping[str, float], origin_set: bool) -> str | None:
     posxy = int(params["EK3_SRC1_POSXY"])
     if posxy == SOURCE_GPS:
-        return "EKF3: no GPS fix (SITL has no GPS): EK3_SRC1_POSXY 6"
+        return "no GPS (SITL): set EK3_SRC1_POSXY 6"
     if posxy != SOURCE_EXTNAV:
-        return f"EKF3: EK3_SRC1_POSXY {posxy}: no position source"
+        return f"EK3_SRC1_POSXY {posxy}: no position source"
     if int(params["VISO_TYPE"]) == 0:
-        return "EKF3: no vision fusion: VISO_TYPE 0 (set 1)"
+        return "no vision fusion: VISO_TYPE 0, set 1"
     if int(params["EK3_SRC1_POSZ"]) not in (SOURCE_BARO, SOURCE_EXTNAV):
-        return f"EKF3: EK3_SRC1_POSZ {int(params['EK3_SRC1_POSZ'])}: set 1 or 6"
+        return f"EK3_SRC1_POSZ {int(params['EK3_SRC1_POSZ'])}: set 1 or 6"
     for name in ("EK3_SRC1_VELXY", "EK3_SRC1_VELZ"):
         if int(params[name]) not in (SOURCE_NONE, SOURCE_EXTNAV):
-            return f"EKF3: {name} {int(params[name])} (no GPS): set 0 or 6"
+            return f"{name} {int(params[name])} (no GPS): set 0 or 6"
     if not origin_set:
-        return "EKF3: no origin: send SET_GPS_GLOBAL_ORIGIN"
+        return "no EKF origin: SET_GPS_GLOBAL_ORIGIN"
     return None
 
 

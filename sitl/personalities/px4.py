@@ -92,7 +92,7 @@ def loss_action(params: Mapping[str, float]) -> LossAction:
 
 def position_fault(params: Mapping[str, float], origin_set: bool) -> str | None:
     if not int(params["EKF2_EV_CTRL"]) & EV_CTRL_HPOS:
-        return "EKF2: no horizontal position: EKF2_EV_CTRL bit 0"
+        return "no hpos: EKF2_EV_CTRL bit 0 clear"
     return None
 
 
