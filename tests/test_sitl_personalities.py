@@ -168,15 +168,14 @@ def test_ardupilot_guid_timeout_levels_and_holds_climb_rate_zero_in_mode():
         fly_lockstep(client, lambda t: _att7(roll=math.radians(5), thrust=0.6), stop_s)
         seen = []
         text = client.wait("STATUSTEXT", 10.0, seen=seen, where=lambda m: "GUID_TIMEOUT" in m.text)
+        t_fire_s = _last(seen, "ATTITUDE").time_boot_ms * 1e-3
         client.wait(
             "ATTITUDE", 10.0, seen=seen, where=lambda m: m.time_boot_ms > (stop_s + 3.0) * 1e3
         )
         hb = _heartbeat_where(client, lambda m: True)
-    t_timeout = [m.time_boot_ms for m in seen if m.get_type() == "ATTITUDE"]
-    t_fire = [m for m in seen if m.get_type() == "ATTITUDE"]
     assert "level, climb 0" in text.text
-    before = [m for m in t_fire if m.time_boot_ms * 1e-3 <= stop_s + timeout_s - TICK_S]
-    assert before and t_timeout  # the timeout did not fire early
+    # The last setpoint answered the tick before stop_s.
+    assert stop_s + timeout_s - 2 * TICK_S <= t_fire_s <= stop_s + timeout_s + TICK_S
     assert abs(_last(seen, "ATTITUDE").roll) < LEVEL_TOL_RAD
     assert abs(_last(seen, "LOCAL_POSITION_NED").vz) < CLIMB_RATE_TOL_M_S
     assert hb.custom_mode == GUIDED_NOGPS and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
