@@ -146,7 +146,10 @@ class VehicleLink:
     def local_address(self) -> tuple[str, int] | None:
         """Our socket's address (UDP/TCP), e.g. to inject test traffic."""
         port = getattr(self._conn, "port", None)
-        return port.getsockname() if hasattr(port, "getsockname") else None
+        if not hasattr(port, "getsockname"):
+            return None
+        host, number = port.getsockname()[:2]
+        return ("127.0.0.1" if host == "0.0.0.0" else host), number
 
     # -- traffic ----------------------------------------------------------------
 
@@ -188,8 +191,8 @@ class VehicleLink:
         conn = self._conn
         waited = False
         while True:
-            msg = conn.recv_msg()
-            if msg is None:
+            msgs = self._receive_some()
+            if msgs is None:
                 if out or waited or timeout_s <= 0:
                     return out
                 waited = True
@@ -198,8 +201,28 @@ class VehicleLink:
                 else:
                     conn.select(timeout_s)
                 continue
-            if self._accept(msg):
-                out.append(msg)
+            out.extend(m for m in msgs if self._accept(m))
+
+    def _receive_some(self) -> list | None:
+        """Messages of one datagram (UDP) or one message (streams); None if nothing waits.
+
+        Over UDP each datagram is parsed on its own: a truncated one is counted
+        as garbage and dropped, so it cannot swallow the next datagram.
+        """
+        conn = self._conn
+        if not isinstance(conn, mavutil.mavudp):
+            msg = conn.recv_msg()
+            return None if msg is None else [msg]
+        data = conn.recv()
+        if not data:
+            return None
+        mav = conn.mav
+        msgs = mav.parse_buffer(data) or []
+        if mav.buf_len():
+            self.stats.garbage += 1
+            log.warning("dropped a truncated MAVLink datagram (%d bytes)", mav.buf_len())
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
+        return msgs
 
     def _accept(self, msg) -> bool:
         kind = msg.get_type()

@@ -1,0 +1,258 @@
+"""The flight loop against the built-in SITL over UDP on 127.0.0.1, in lockstep:
+the paper's spiral over MAVLink as well as in one process, the failsafes, and
+bad traffic that changes nothing."""
+
+import math
+import select
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+from quadpilot.closedloop import PAPER_INITIAL_ERROR, simulate_closed_loop
+from quadpilot.design.gainfile import load_gains
+from quadpilot.link.connection import VehicleLink
+from quadpilot.link.profiles import SITL
+from quadpilot.loop import ATTITUDE_LOST, DONE, LANDING, VISION_HOLD, FlightLoop, LoopConfig
+from quadpilot.model.airframe import load_airframe
+from quadpilot.reference.spec import parse_trajectory
+from sitl.config import SitlConfig
+from sitl.testing import running_sitl
+from sitl.wire import codec
+from sitl.wire import mavlink as M
+
+DURATION_S = 30.0
+TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
+STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
+AGREE_M = 0.002  # MAVLink flight vs in-process simulation (issue 6)
+AGREE_TRANSIENT_S = 0.02  # two ticks
+START_Z_M = -3.0
+WALL_BOUND_S = 120.0
+DROPOUT_AT_S = 2.0
+LOSS_AFTER_TICKS = 100
+SHORT_S = 1.5
+INJECT_TICKS = range(20, 40)
+IDENTICAL_M = 1e-12  # bad traffic must not change one bit of the flight
+SEED = 6
+
+
+def _url(address):
+    host, port = address
+    return f"udpout:{host}:{port}"
+
+
+def _sitl(**params):
+    return SitlConfig(
+        connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
+        start_ned_m=(0.0, 0.0, START_Z_M), params=params,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def airframe():
+    return load_airframe()
+
+
+def _gains(airframe, interface):
+    return load_gains(f"gains/{interface}-2int.json", airframe_hash=airframe.content_hash())
+
+
+def _spiral(start):
+    return parse_trajectory("spiral", start_ned_m=start)
+
+
+def _loop(url, gains, config=None, on_tick=None):
+    link = VehicleLink(url, SITL)
+    link.open(heartbeat_timeout_s=10.0)
+    cfg = config or LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR))
+    loop = FlightLoop(link, gains, _spiral, cfg, on_tick=on_tick)
+    loop.start()
+    return link, loop
+
+
+def _fly(gains, duration_s, on_tick=None, **params):
+    with running_sitl(_sitl(**params)) as (server, _):
+        link, loop = _loop(_url(server.address), gains, on_tick=on_tick)
+        try:
+            loop.run(duration_s, WALL_BOUND_S)
+            loop.finish()
+        finally:
+            link.close()
+    return link, loop
+
+
+@pytest.mark.parametrize("interface", ["direct", "attitude"])
+def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, interface):
+    gains = _gains(airframe, interface)
+    _, loop = _fly(gains, DURATION_S)
+    flown = loop.record()
+    m = flown.metrics()
+    sim = simulate_closed_loop(gains, _spiral((0.0, 0.0, 0.0)), duration_s=DURATION_S,
+                               airframe=airframe)  # fmt: skip
+    ms = sim.metrics()
+    assert m.transient_s <= TRANSIENT_MAX_S
+    assert m.steady_max_error_m < STEADY_MAX_ERROR_M
+    assert abs(m.transient_s - ms.transient_s) <= AGREE_TRANSIENT_S
+    assert abs(m.steady_max_error_m - ms.steady_max_error_m) <= AGREE_M
+    assert abs(m.steady_rms_error_m - ms.steady_rms_error_m) <= AGREE_M
+    # Tick by tick: the same ticks, the same position error.
+    tracking = flown.state == "tracking"
+    t = flown.columns["t_s"][tracking]
+    assert len(t) == len(sim.t_s)
+    np.testing.assert_allclose(t, sim.t_s, atol=1e-9)
+    err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
+    assert np.max(np.abs(err[tracking] - sim.position_error_m)) <= AGREE_M
+    assert loop.state == DONE  # landed and disarmed at the end
+
+
+def test_vision_dropout_holds_then_lands_and_disarms(airframe):
+    gains = _gains(airframe, "direct")
+    with running_sitl(_sitl()) as (server, client):
+        link, loop = _loop(_url(server.address), gains)
+        try:
+            loop.run(DROPOUT_AT_S, WALL_BOUND_S)
+            client.send(M.MAVLink_param_set_message(1, 1, b"VIS_DROP_PCT", 100.0, 9))
+            state = loop.run(math.inf, WALL_BOUND_S)
+            loop.finish()
+        finally:
+            link.close()
+        armed, z_m = server.vehicle.armed, float(server.vehicle.x[2])
+    assert state == DONE
+    assert [tr.new for tr in loop.transitions[1:]] == [VISION_HOLD, LANDING, DONE]
+    hold, land = loop.transitions[1:3]
+    assert "no vision" in hold.reason
+    cfg = loop.config
+    assert (
+        DROPOUT_AT_S + cfg.vision_timeout_s
+        <= hold.t_s
+        <= DROPOUT_AT_S + cfg.vision_timeout_s + 0.05
+    )
+    assert land.t_s - hold.t_s == pytest.approx(cfg.hold_s, abs=0.011)
+    # During the level hold the vehicle stayed level (it did not tumble).
+    held = loop.record()
+    in_hold = held.state == VISION_HOLD
+    assert np.max(np.abs(held.columns["meas_phi"][in_hold])) < math.radians(10)
+    assert not armed and z_m == 0.0
+
+
+class _Proxy:
+    """A UDP relay between the loop and the SITL that can drop vehicle messages."""
+
+    def __init__(self, sitl_address, drop):
+        self.sitl_address, self.drop = sitl_address, drop
+        self.loop_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.loop_side.bind(("127.0.0.1", 0))
+        self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sitl_side.bind(("127.0.0.1", 0))
+        self.loop_address = None
+        self.dropping = False
+        self.setpoints_after_drop = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._relay, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5.0)
+        self.loop_side.close()
+        self.sitl_side.close()
+
+    @property
+    def url(self):
+        return _url(self.loop_side.getsockname())
+
+    def _relay(self):
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.loop_side, self.sitl_side], [], [], 0.05)
+            for sock in ready:
+                data, addr = sock.recvfrom(65535)
+                msg_id = data[7] | data[8] << 8 | data[9] << 16 if len(data) > 9 else -1
+                if sock is self.loop_side:
+                    self.loop_address = addr
+                    if self.dropping and msg_id in (82, 140):  # attitude / actuator setpoints
+                        self.setpoints_after_drop += 1
+                    self.sitl_side.sendto(data, self.sitl_address)
+                elif self.loop_address is not None:
+                    if self.drop(msg_id):
+                        self.dropping = True
+                        continue
+                    self.loop_side.sendto(data, self.loop_address)
+
+
+def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
+    gains = _gains(airframe, "attitude")
+    seen = {"attitude": 0}
+
+    def drop(msg_id):
+        if msg_id != M.MAVLINK_MSG_ID_ATTITUDE:
+            return False
+        seen["attitude"] += 1
+        return seen["attitude"] > LOSS_AFTER_TICKS
+
+    params = {"LOCKSTEP_WAIT_S": 0.002, "FS_LAND_DELAY_S": 0.2, "LAND_SPEED_M_S": 2.0}
+    cfg = LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR), attitude_timeout_s=0.2)
+    with running_sitl(_sitl(**params)) as (server, _), _Proxy(server.address, drop) as proxy:
+        link = VehicleLink(proxy.url, SITL)
+        link.open(heartbeat_timeout_s=10.0)
+        try:
+            loop = FlightLoop(link, gains, _spiral, cfg)
+            loop.start()
+            state = loop.run(math.inf, WALL_BOUND_S)
+            loop.finish()
+        finally:
+            link.close()
+        armed = server.vehicle.armed
+    lost = [tr for tr in loop.transitions if tr.new == ATTITUDE_LOST]
+    assert len(lost) == 1 and "no ATTITUDE" in lost[0].reason
+    assert loop.setpoints_sent == LOSS_AFTER_TICKS  # each forwarded ATTITUDE answered once
+    assert proxy.setpoints_after_drop == 0
+    assert state == DONE and not armed  # the SITL's own failsafe landed and disarmed it
+
+
+def test_bad_traffic_changes_nothing_and_is_counted(airframe):
+    gains = _gains(airframe, "direct")
+    rng = np.random.default_rng(SEED)
+    own, foreign = codec(1, 1), codec(7, 1)
+    injector = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = {"junk": 0, "bad_crc": 0, "non_finite": 0, "foreign": 0, "replayed": 0}
+
+    def inject(loop):
+        if len(loop.rows) - 1 not in INJECT_TICKS:
+            return
+        t_us = round((loop.t_s) * 1e6)
+        to = loop.link.local_address
+        injector.sendto(bytes(rng.integers(0, 256, 40, dtype=np.uint8)).lstrip(b"\xfd\xfe"), to)
+        good = M.MAVLink_vision_position_estimate_message(t_us, 5.0, 5.0, -5.0, 0, 0, 0)
+        packet = bytearray(good.pack(own))
+        packet[-1] ^= 0xFF
+        injector.sendto(bytes(packet), to)
+        nan = M.MAVLink_vision_position_estimate_message(t_us + 1, math.nan, 0, -3, 0, 0, 0)
+        injector.sendto(nan.pack(own), to)
+        injector.sendto(good.pack(foreign), to)
+        injector.sendto(M.MAVLink_attitude_message(0, 1.0, 1.0, 0, 9, 9, 9).pack(foreign), to)
+        replay = M.MAVLink_vision_position_estimate_message(t_us, 1.0, 1.0, -1.0, 0, 0, 0)
+        injector.sendto(replay.pack(own), to)
+        for key, n in (("junk", 1), ("bad_crc", 1), ("non_finite", 1), ("foreign", 2),
+                       ("replayed", 1)):  # fmt: skip
+            sent[key] += n
+
+    try:
+        clean_link, clean = _fly(gains, SHORT_S)
+        link, dirty = _fly(gains, SHORT_S, on_tick=inject)
+    finally:
+        injector.close()
+    a, b = clean.record(), dirty.record()
+    for key in ("t_s", "meas_X", "meas_Y", "meas_Z", "sp_pitch", "sp_collective", "est_X"):
+        assert key in a.columns
+        np.testing.assert_allclose(b.columns[key], a.columns[key], rtol=0, atol=IDENTICAL_M)
+    assert b.metrics() == a.metrics()
+    assert link.stats.foreign - clean_link.stats.foreign == sent["foreign"]
+    assert link.stats.garbage >= sent["junk"] + sent["bad_crc"]
+    rej = dirty.decoder.rejected
+    assert rej["non_finite"] == sent["non_finite"]
+    assert rej["duplicate"] + rej["out_of_order"] + rej["stale"] == sent["replayed"]
+    assert clean.decoder.rejected.total() == 0 and clean_link.stats.garbage == 0
