@@ -101,7 +101,8 @@ class FlightLogWriter:
         self._csv.writerow(self.names)
 
     def write(self, row: list) -> None:
-        self._csv.writerow(["" if v is None else (f"{v:.9g}" if isinstance(v, float) else v)
+        # repr: the shortest text that reads back to the same float (a lossless log).
+        self._csv.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v)
                             for v in row])  # fmt: skip
 
     def close(self) -> None:

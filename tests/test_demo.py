@@ -1,0 +1,61 @@
+"""`quadpilot demo` end to end (SITL subprocess in lockstep on 127.0.0.1) and
+`quadpilot report` on the log it leaves."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from quadpilot.cli import main
+
+DEMO_TIMEOUT_S = 120.0
+DURATION_S = 8.0  # long enough to pass the transient
+TRANSIENT_MAX_S = 4.0
+STEADY_MAX_ERROR_M = 0.01
+PNG_MAGIC = b"\x89PNG"
+METRIC_KEYS = {"transient_s", "steady_max_error_m", "steady_rms_error_m", "max_tilt_deg",
+               "max_speed_m_s", "max_rate_deg_s", "max_input", "saturated_fraction",
+               "steady_max_tilt_deg", "steady_max_speed_m_s"}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    cmd = [sys.executable, "-m", "quadpilot", "demo", "--out", str(out),
+           "--duration", str(DURATION_S), "--gains", "gains/direct-2int.json",
+           "--json"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S)
+    return proc, out
+
+
+def test_demo_exits_zero_and_writes_plots_and_metrics(demo):
+    proc, out = demo
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)  # --json: exactly one object on stdout
+    assert set(printed) == METRIC_KEYS
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["metrics"] == printed
+    assert summary["final_state"] == "done"
+    assert printed["transient_s"] <= TRANSIENT_MAX_S
+    assert printed["steady_max_error_m"] < STEADY_MAX_ERROR_M
+    for name in ("tracking_error.png", "track_3d.png"):
+        assert (out / name).read_bytes()[:4] == PNG_MAGIC
+    assert (out / "flight.tlog").stat().st_size > 0
+
+
+def test_report_reproduces_the_demo_metrics_from_its_log(demo, capsys):
+    proc, out = demo
+    assert proc.returncode == 0, proc.stderr
+    report_dir = out / "report"
+    assert main(["report", str(out / "flight.csv"), "--out", str(report_dir), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads(proc.stdout)
+    assert (report_dir / "tracking_error.png").read_bytes()[:4] == PNG_MAGIC
+
+
+def test_report_names_a_bad_log(tmp_path, capsys):
+    bad = tmp_path / "flight.csv"
+    bad.write_text("not a log\n")
+    assert main(["report", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and len(err.strip().splitlines()) == 1
