@@ -136,6 +136,9 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe):
     assert not armed and z_m == 0.0
 
 
+_SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
+
+
 class _Proxy:
     """A UDP relay between the loop and the SITL that can drop vehicle messages."""
 
@@ -173,7 +176,7 @@ class _Proxy:
                 msg_id = data[7] | data[8] << 8 | data[9] << 16 if len(data) > 9 else -1
                 if sock is self.loop_side:
                     self.loop_address = addr
-                    if self.dropping and msg_id in (82, 140):  # attitude / actuator setpoints
+                    if self.dropping and msg_id in _SETPOINT_IDS:
                         self.setpoints_after_drop += 1
                     self.sitl_side.sendto(data, self.sitl_address)
                 elif self.loop_address is not None:

@@ -46,6 +46,7 @@ class StateEstimator:
         else:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in gains.state_names])
         self._u_held = np.zeros(m)
+        self._row_cache: dict[tuple[str, ...], tuple] = {}
         self.rejected = 0
 
     def reset(self, x16: np.ndarray) -> None:
@@ -79,13 +80,24 @@ class StateEstimator:
         if not np.all(np.isfinite(z)):
             self.rejected += 1
             raise MeasurementRejected(f"non-finite measurement: {values}")
-        rows = [self._out_row[k] for k in names]
-        H = self.gains["C"][rows]
-        D = self.gains["D"][rows]
-        trim_y = np.array([self.gains["trim_x"][self._out_state[k]] for k in names])
+        H, D, trim_y, R = self._rows(tuple(names))
         y = z - trim_y - D @ self._u_held
         if "psi" in names:  # heading innovation taken on the circle
             i = names.index("psi")
             predicted = H[i] @ self.kf.x
             y[i] = predicted + math.remainder(y[i] - predicted, 2 * math.pi)
-        self.kf.update(y, R=self.gains["kf_Rd"][np.ix_(rows, rows)], H=H)
+        self.kf.update(y, R=R, H=H)
+
+    def _rows(self, names: tuple[str, ...]):
+        """(H, D, trim outputs, R) for a set of measured outputs, built once per set."""
+        cached = self._row_cache.get(names)
+        if cached is None:
+            rows = [self._out_row[k] for k in names]
+            cached = (
+                self.gains["C"][rows],
+                self.gains["D"][rows],
+                np.array([self.gains["trim_x"][self._out_state[k]] for k in names]),
+                self.gains["kf_Rd"][np.ix_(rows, rows)],
+            )
+            self._row_cache[names] = cached
+        return cached

@@ -1,0 +1,245 @@
+"""Flight-loop benchmark: tick compute, loopback latency against a bare pymavlink
+echo, and the highest attitude rate sustained without a missed tick.
+
+1. Tick compute (filter updates for position, velocity and attitude + servo
+   + predict), median and p99 in µs, with one OpenBLAS thread and with the
+   library's default, in this process (quadpilot.loop.limit_blas_threads).
+2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
+   sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
+   real time; a companion subprocess on one link socket first answers each
+   ATTITUDE with a fixed setpoint through bare pymavlink (recv_msg / send:
+   the floor), then runs the FlightLoop on the same socket.  Latency = wall
+   time from ATTITUDE sent to setpoint received, median and p99.
+3. Rates: the loop phase at increasing rates; a tick is missed when its
+   setpoint has not arrived before the next ATTITUDE is due.
+
+Prints a table and writes out/bench_loop.json.  Usage:
+    python scripts/bench_loop.py [--ticks N] [--rates 100,250,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ECHO_HZ = (100.0, 250.0)
+RATES_HZ = (100.0, 250.0, 500.0, 1000.0, 2000.0)
+COMPUTE_TICKS = 5000
+SEED = 6
+GAINS = "gains/direct-2int.json"
+WARMUP_TICKS = 50
+SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
+START_Z_M = -3.0
+
+
+def _gains():
+    from quadpilot.design.gainfile import load_gains
+    from quadpilot.model.airframe import load_airframe
+
+    return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
+
+
+def bench_compute(threads: int | None, ticks: int) -> dict:
+    """Per-tick filter + servo time with ``threads`` BLAS threads (None: default)."""
+    from quadpilot.control.servo import ServoLaw
+    from quadpilot.estimate.kalman import StateEstimator
+    from quadpilot.loop import limit_blas_threads
+
+    limit_blas_threads(threads or os.cpu_count())
+    g = _gains()
+    est, servo = StateEstimator(g), ServoLaw(g)
+    est.reset(g["trim_x"])
+    rng = np.random.default_rng(SEED)
+    ref = np.zeros(len(g.tracked_names))
+    times = []
+    for _ in range(ticks + WARMUP_TICKS):
+        z = rng.normal(0.0, 1e-3, 9)
+        t0 = time.perf_counter()
+        est.update({"X": z[0], "Y": z[1], "Z": z[2]})
+        est.update({"u": z[3], "v": z[4], "w": z[5]})
+        est.update({"P": z[6], "Q": z[7], "R": z[8]})
+        u = servo.command(est.x_dev, ref)
+        est.predict(u)
+        times.append(time.perf_counter() - t0)
+    us = np.array(times[WARMUP_TICKS:]) * 1e6
+    return {"threads": threads or os.cpu_count(), "median_us": float(np.median(us)),
+            "p99_us": float(np.percentile(us, 99))}  # fmt: skip
+
+
+# -- the companion (subprocess) -------------------------------------------------------
+
+
+def companion(port: int, echo_ticks: int, loop_s: float) -> None:
+    from quadpilot.link.connection import VehicleLink
+    from quadpilot.link.profiles import SITL
+    from quadpilot.link.setpoints import Setpoint, encode
+    from quadpilot.loop import BLAS_THREADS, FlightLoop, LoopConfig, limit_blas_threads
+    from quadpilot.reference.spec import parse_trajectory
+
+    limit_blas_threads(BLAS_THREADS)
+    g = _gains()
+    link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL)
+    link.open(heartbeat_timeout_s=10.0)
+    conn = link._conn  # the bare pymavlink connection under the link
+    reply = encode(Setpoint("direct", tuple(g["trim_u"])), (1, 1))
+    answered = 0
+    while answered < echo_ticks:
+        msg = conn.recv_msg()
+        if msg is None:
+            select.select([conn.fd], [], [], 1.0)
+        elif msg.get_type() == "ATTITUDE":
+            conn.mav.send(reply)
+            answered += 1
+    loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
+                      LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
+    loop.run(loop_s, wall_timeout_s=loop_s * 50 + 30)
+    ticks = [r[-1] for r in loop.rows]
+    print(json.dumps({"loop_ticks": len(ticks), "tick_us_median": float(np.median(ticks)),
+                      "tick_us_p99": float(np.percentile(ticks, 99))}))  # fmt: skip
+    link.close()
+
+
+# -- the vehicle (this process) -------------------------------------------------------
+
+
+class FakeVehicle:
+    def __init__(self):
+        from quadpilot.link.wire import mavlink
+
+        self.M = mavlink
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.peer = None
+        self.t_us = 0
+
+    def send(self, msg):
+        self.sock.sendto(msg.pack(self.mav), self.peer)
+
+    def connect(self, timeout_s=30.0):
+        ready, _, _ = select.select([self.sock], [], [], timeout_s)
+        if not ready:
+            raise RuntimeError("companion did not connect")
+        _, self.peer = self.sock.recvfrom(65535)
+        self.send(self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3))
+
+    def ticks(self, rate_hz: float, n: int, t_offset_s: float) -> tuple[np.ndarray, int]:
+        """Send n ticks in real time; (latencies s, missed ticks)."""
+        M, period = self.M, 1.0 / rate_hz
+        lat, missed = [], 0
+        next_t = time.perf_counter() + 0.05
+        for k in range(n):
+            t_us = round((t_offset_s + k * period) * 1e6)
+            while time.perf_counter() < next_t:
+                pass
+            self.send(M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0))
+            zeros = [0.0] * 6
+            self.send(M.MAVLink_odometry_message(
+                t_us, 1, 12, 0, 0, START_Z_M, [1, 0, 0, 0], *zeros, [0] * 21, [0] * 21, 0, 0, 0
+            ))  # fmt: skip
+            sent = time.perf_counter()
+            self.send(M.MAVLink_attitude_message(t_us // 1000, 0, 0, 0, 0, 0, 0))
+            next_t += period
+            got = None
+            while got is None:
+                remaining = next_t - time.perf_counter()
+                ready, _, _ = select.select([self.sock], [], [], max(remaining, 0))
+                if not ready:
+                    break
+                data = self.sock.recv(65535)
+                if len(data) > 9 and (data[7] | data[8] << 8 | data[9] << 16) in SETPOINT_IDS:
+                    got = time.perf_counter()
+            if got is None:
+                missed += 1
+            else:
+                lat.append(got - sent)
+        return np.array(lat), missed
+
+
+def _stats_ms(lat: np.ndarray) -> dict:
+    if len(lat) == 0:
+        return {"median_ms": math.nan, "p99_ms": math.nan}
+    return {"median_ms": float(np.median(lat) * 1e3), "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+
+
+def bench_link(rate_hz: float, ticks: int, echo: bool) -> dict:
+    """One companion run at rate_hz: (echo phase, if asked) then loop phase."""
+    vehicle = FakeVehicle()
+    echo_ticks = ticks if echo else 0
+    loop_s = ticks / rate_hz
+    proc = subprocess.Popen(
+        [sys.executable, __file__, "--companion", str(vehicle.port), str(echo_ticks), str(loop_s)],
+        stdout=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+    )  # fmt: skip
+    try:
+        vehicle.connect()
+        out = {"rate_hz": rate_hz}
+        if echo:
+            lat, missed = vehicle.ticks(rate_hz, echo_ticks, 0.0)
+            out["echo"] = {**_stats_ms(lat[WARMUP_TICKS:]), "missed": missed}
+            time.sleep(0.2)
+        lat, missed = vehicle.ticks(rate_hz, ticks + 1, 1000.0)  # +1: the tick past loop_s
+        out["loop"] = {**_stats_ms(lat[WARMUP_TICKS:-1]), "missed": max(missed - 1, 0)}
+        stdout, _ = proc.communicate(timeout=60)
+        out["loop"].update(json.loads(stdout.strip().splitlines()[-1]))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        vehicle.sock.close()
+    return out
+
+
+def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--companion":
+        companion(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
+        return 0
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ticks", type=int, default=1000, help="ticks per latency run")
+    p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ))
+    args = p.parse_args()
+    result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
+    from quadpilot.loop import limit_blas_threads
+
+    limit_blas_threads(1)
+    result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]
+    result["latency"] = [bench_link(r, args.ticks, echo=True) for r in ECHO_HZ]
+    rates = [bench_link(float(r), args.ticks, echo=False) for r in args.rates.split(",")]
+    result["rates"] = [{"rate_hz": r["rate_hz"], "missed": r["loop"]["missed"]} for r in rates]
+    ok = [r["rate_hz"] for r in rates if r["loop"]["missed"] == 0]
+    result["max_sustained_hz"] = max(ok) if ok else None
+
+    print("tick compute (filter 3 updates + servo + predict)")
+    for c in result["compute"]:
+        print(f"  BLAS threads {c['threads']}: median {c['median_us']:7.1f} µs  "
+              f"p99 {c['p99_us']:7.1f} µs")  # fmt: skip
+    print(f"  the loop uses {result['faster_blas_threads']} BLAS thread(s)")
+    print("latency ATTITUDE -> setpoint over loopback (ms)")
+    print("  rate Hz   echo median  echo p99   loop median  loop p99   added median  missed")
+    for r in result["latency"]:
+        e, lp = r["echo"], r["loop"]
+        print(f"  {r['rate_hz']:7g}   {e['median_ms']:11.3f}  {e['p99_ms']:8.3f}   "
+              f"{lp['median_ms']:11.3f}  {lp['p99_ms']:8.3f}   "
+              f"{lp['median_ms'] - e['median_ms']:12.3f}  {lp['missed']}")  # fmt: skip
+    print("sustained rates (missed ticks): "
+          + ", ".join(f"{r['rate_hz']:g} Hz: {r['missed']}" for r in result["rates"]))  # fmt: skip
+    print(f"highest attitude rate without a missed tick: {result['max_sustained_hz']} Hz")
+    os.makedirs("out", exist_ok=True)
+    with open(os.path.join("out", "bench_loop.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    print("wrote out/bench_loop.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
