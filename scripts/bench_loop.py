@@ -209,21 +209,27 @@ def main() -> int:
     p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ))
     args = p.parse_args()
     result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
-    from quadpilot.loop import limit_blas_threads
+    from quadpilot.loop import BLAS_THREADS, limit_blas_threads
 
-    limit_blas_threads(1)
+    limit_blas_threads(BLAS_THREADS)
     result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]
     result["latency"] = [bench_link(r, args.ticks, echo=True) for r in ECHO_HZ]
     rates = [bench_link(float(r), args.ticks, echo=False) for r in args.rates.split(",")]
     result["rates"] = [{"rate_hz": r["rate_hz"], "missed": r["loop"]["missed"]} for r in rates]
-    ok = [r["rate_hz"] for r in rates if r["loop"]["missed"] == 0]
-    result["max_sustained_hz"] = max(ok) if ok else None
+    ok = None  # the highest rate below the first one that missed a tick
+    for r in sorted(rates, key=lambda r: r["rate_hz"]):
+        if r["loop"]["missed"]:
+            break
+        ok = r["rate_hz"]
+    result["max_sustained_hz"] = ok
+    result["loop_blas_threads"] = BLAS_THREADS
 
     print("tick compute (filter 3 updates + servo + predict)")
     for c in result["compute"]:
         print(f"  BLAS threads {c['threads']}: median {c['median_us']:7.1f} µs  "
               f"p99 {c['p99_us']:7.1f} µs")  # fmt: skip
-    print(f"  the loop uses {result['faster_blas_threads']} BLAS thread(s)")
+    print(f"  faster (p99) in this run: {result['faster_blas_threads']} thread(s); "
+          f"the loop sets BLAS_THREADS = {BLAS_THREADS}")  # fmt: skip
     print("latency ATTITUDE -> setpoint over loopback (ms)")
     print("  rate Hz   echo median  echo p99   loop median  loop p99   added median  missed")
     for r in result["latency"]:
