@@ -7,13 +7,20 @@ lost stream.  Every tick, in this fixed order (the order of
 
 1. measure  — sensor messages received since the last tick, decoded and
               checked (``link.measurements``), in arrival order;
-2. update   — each fuses its own rows of H and R into the filter;
+2. update   — stacked into as few filter updates as possible, each with
+              its own rows of H and R;
 3. supervise — THE failsafe decision (``_supervise``, the only place);
 4. command  — servo law on the estimate (tracking), level hold, or a
               keep-alive while the vehicle lands;
 5. output   — the setpoint through the chosen interface;
 6. predict  — one filter prediction with the input just sent;
 7. log      — one CSV row; the tick's compute time (steps 1-6) recorded.
+
+Start-up follows the vehicle profile (``link.profiles``): stream rates, the
+thrust factor from the vehicle's hover parameter, ArduPilot's EKF origin and
+the wait for LOCAL_POSITION_NED, arming and the setpoint mode in the
+profile's order, PX4's pre-stream of level hover setpoints before OFFBOARD.
+Setpoints go out through ``link.adapter`` (thrust scaling, yaw command).
 
 Failsafes: no vision for ``vision_timeout_s`` → hold level at hover thrust
 for ``hold_s``, then land; estimate farther than ``box_half_m`` from the
@@ -40,9 +47,11 @@ from quadpilot.control.servo import ServoLaw
 from quadpilot.design.gainfile import Gains
 from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
 from quadpilot.flightlog import MEASURED, TRACKING, FlightData, FlightLogWriter, columns_for
+from quadpilot.link.adapter import SetpointAdapter
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.measurements import POSITION, VELOCITY, MeasurementDecoder, Rejected
-from quadpilot.link.setpoints import Setpoint, encode
+from quadpilot.link.profiles import thrust_scale
+from quadpilot.link.setpoints import encode
 from quadpilot.model import state as S
 from quadpilot.reference.base import Trajectory
 
@@ -74,6 +83,16 @@ class LoopConfig:
     initial_offset: dict = dataclasses.field(default_factory=dict)  # added to the first estimate
     land_timeout_s: float = 120.0  # wall seconds for landing and disarming at the end
     start_timeout_s: float = 5.0  # wall seconds for the first measurements
+    position_timeout_s: float = 30.0  # wall seconds for the vehicle's position estimate
+    forward_vision: bool = False  # relay VISION_POSITION_ESTIMATE from vision_id to the FC
+
+
+def needed_streams(dt_s: float, config: LoopConfig) -> dict[str, float]:
+    """Message name -> rate (Hz) the loop needs: ATTITUDE ticks it, vision feeds the filter."""
+    loop_hz = 1.0 / dt_s
+    vision_hz = config.vision_rate_hz or loop_hz
+    return {"ATTITUDE": loop_hz, "VISION_POSITION_ESTIMATE": vision_hz,
+            config.velocity_source: vision_hz}  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,6 +134,7 @@ class FlightLoop:
         self.decoder = MeasurementDecoder(config.velocity_source)
         self.estimator = StateEstimator(gains, initial_std=config.initial_std)
         self.servo = ServoLaw(gains)
+        self.adapter = SetpointAdapter(link.profile, gains.interface)
         self.trajectory: Trajectory | None = None
         self.state = STARTING
         self.transitions: list[Transition] = []
@@ -149,33 +169,69 @@ class FlightLoop:
     # -- start-up -----------------------------------------------------------------
 
     def start(self) -> None:
-        """Streams at the loop rate, arm, setpoint mode, one sample of each measurement.
+        """Streams, thrust factor, origin, arm and setpoint mode (profile order), one sample each.
 
         The requested samples make tick 0 even where the vehicle's clock waits
         for our first setpoint (SITL lockstep).
         """
         limit_blas_threads(BLAS_THREADS)
-        link, cfg = self.link, self.config
+        link, cfg, profile = self.link, self.config, self.link.profile
         if self._csv:
             self._csv.open()
-        loop_hz = 1.0 / self.dt_s
-        vision_hz = cfg.vision_rate_hz or loop_hz
-        needed = {
-            "ATTITUDE": loop_hz,
-            "VISION_POSITION_ESTIMATE": vision_hz,
-            cfg.velocity_source: vision_hz,
-        }
-        for name in link.profile.unused_streams:
+        needed = needed_streams(self.dt_s, cfg)
+        for name in profile.unused_streams:
             if name not in needed:
                 link.set_message_rate(name, 0.0)
         for name, rate in needed.items():
             link.set_message_rate(name, rate)
-        link.arm()
-        if not link.profile.setpoints_before_mode:
+        self.adapter.thrust_scale = self._thrust_scale()
+        if profile.needs_origin:
+            link.set_origin()
+            link.wait_for("LOCAL_POSITION_NED", cfg.position_timeout_s, request=True)
+        if profile.arm_before_mode:
+            link.arm()
+            if profile.prestream_s > 0:
+                self._prestream(profile.prestream_s)
             link.enter_setpoint_mode()
+        else:
+            link.enter_setpoint_mode()
+            link.arm()
         for name in reversed(needed):  # ATTITUDE last: it is tick 0
             link.request_message(name)
         self._last_tick_wall = time.monotonic()
+
+    def _thrust_scale(self) -> float:
+        """Our hover thrust -> the vehicle's, from its hover parameter (see link.profiles)."""
+        param = self.link.profile.hover_param
+        if param is None or self.interface == "direct":
+            return 1.0
+        hover = self.link.read_param(param)
+        if hover is None or not 0.0 < hover < 1.0:
+            raise LoopError(f"vehicle hover thrust {param} = {hover}: need a value in (0, 1)")
+        return thrust_scale(hover, float(self.gains["trim_u"][3]))
+
+    def _prestream(self, duration_s: float) -> None:
+        """Answer each ATTITUDE with a level hover setpoint for ``duration_s`` of vehicle time.
+
+        The ATTITUDE that ends it stays unanswered, so a lockstep vehicle
+        waits while the mode switch is asked for.
+        """
+        link, hover_u = self.link, self.gains["trim_u"]
+        deadline = time.monotonic() + duration_s + self.config.start_timeout_s
+        first_s = None
+        while time.monotonic() < deadline:
+            for msg in link.poll(self.dt_s * 5):
+                if msg.get_type() != "ATTITUDE":
+                    continue
+                t_s = msg.time_boot_ms * 1e-3
+                first_s = t_s if first_s is None else first_s
+                if t_s - first_s >= duration_s:
+                    return
+                sp = self.adapter.setpoint(hover_u, msg.yaw, self.dt_s)
+                link.send(encode(sp, link.target(), int(t_s * 1e6)))
+            link.keepalive()
+        raise LoopError(f"pre-stream: {duration_s:g} s of ATTITUDE did not arrive "
+                        f"within {duration_s + self.config.start_timeout_s:g} wall s")  # fmt: skip
 
     # -- running ------------------------------------------------------------------
 
@@ -199,6 +255,7 @@ class FlightLoop:
         while self.state != DONE and time.monotonic() < deadline:
             msgs = self.link.poll(min(self.config.attitude_timeout_s, self.dt_s * 5))
             for i, msg in enumerate(msgs):
+                self._forward(msg)
                 att = self._measure(msg)
                 if att is None:
                     continue
@@ -245,6 +302,14 @@ class FlightLoop:
 
     # -- 1. measure ---------------------------------------------------------------
 
+    def _forward(self, msg) -> None:
+        """Relay the vision system's position to the flight controller (``forward_vision``)."""
+        link = self.link
+        if (self.config.forward_vision and msg.get_type() == "VISION_POSITION_ESTIMATE"
+                and link.vision_id != link.vehicle_id
+                and (msg.get_srcSystem(), msg.get_srcComponent()) == link.vision_id):  # fmt: skip
+            link.send(msg)
+
     def _measure(self, msg):
         """Decode a sensor message into the buffer; return it if it is a tick (ATTITUDE)."""
         if not self.decoder.handles(msg.get_type()):
@@ -266,19 +331,15 @@ class FlightLoop:
         if self._t0_s is None:
             self._begin(att)
         self._t_s = att.time_s - self._t0_s
-        # 2. update: each measurement with its own rows of H and R.
-        outputs = self.gains.output_names
-        for m in self._buffer:
-            values = {k: v for k, v in m.values.items() if k in outputs}
-            if not values:
-                continue
+        # 2. update: the tick's measurements with their own rows of H and R.
+        for batch, kinds in self._batches():
             try:
-                self.estimator.update(values)
+                self.estimator.update(batch)
             except MeasurementRejected as exc:
                 self.filter_rejected += 1
                 log.warning("filter rejected: %s", exc)
                 continue
-            if m.kind == POSITION:
+            if POSITION in kinds:
                 self._last_vision_s = self._t_s
         self._buffer.clear()
         # 3. supervise.
@@ -288,7 +349,7 @@ class FlightLoop:
         u = self._command(ref)
         # 5. output.
         if u is not None:
-            sp = Setpoint(self.interface, tuple(u), heading_rad=self._latest.get("psi", 0.0))
+            sp = self.adapter.setpoint(u, self._latest.get("psi", 0.0), self.dt_s)
             self.link.send(encode(sp, self.link.target(), int(att.time_s * 1e6)))
             self.setpoints_sent += 1
             # 6. predict.
@@ -298,6 +359,25 @@ class FlightLoop:
         self._log_row(ref, u, tick_us)
         if self.on_tick is not None:
             self.on_tick(self)
+
+    def _batches(self) -> list[tuple[dict[str, float], set[str]]]:
+        """The buffer as few updates as possible: one per run of distinct outputs.
+
+        With independent sensor noise (diagonal R) one stacked update equals
+        the sequential ones, and costs a third of them; a repeated output
+        (two vision messages in one tick) starts a new update so none is lost.
+        """
+        outputs = self.gains.output_names
+        batches: list[tuple[dict[str, float], set[str]]] = []
+        for m in self._buffer:
+            values = {k: v for k, v in m.values.items() if k in outputs}
+            if not values:
+                continue
+            if not batches or batches[-1][0].keys() & values.keys():
+                batches.append(({}, set()))
+            batches[-1][0].update(values)
+            batches[-1][1].add(m.kind)
+        return batches
 
     def _begin(self, att) -> None:
         """Tick 0: the estimate starts at the first measurements (+ the configured offset)."""

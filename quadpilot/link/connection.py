@@ -31,6 +31,10 @@ M = mavlink
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_HEARTBEAT_TIMEOUT_S = 10.0
 DEFAULT_COMMAND_TIMEOUT_S = 3.0
+DEFAULT_PARAM_TIMEOUT_S = 2.0
+PARAM_RETRY_S = 0.5
+# EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
+ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
 FORCE_DISARM_MAGIC = 21196
 
@@ -291,11 +295,77 @@ class VehicleLink:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM_MAGIC if force else 0)
 
     def enter_setpoint_mode(self) -> None:
-        """The profile's mode that flies companion setpoints (SITL OFFBOARD, ...)."""
+        """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...)."""
         self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.setpoint_mode)
 
     def land(self) -> None:
-        self.command(M.MAV_CMD_NAV_LAND)
+        """The profile's land mode (DO_SET_MODE), or NAV_LAND where it has none."""
+        if self.profile.land_mode is None:
+            self.command(M.MAV_CMD_NAV_LAND)
+        else:
+            self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.land_mode)
+
+    def wait_for(self, name: str, timeout_s: float, request: bool = False):
+        """The next message ``name`` (others kept for ``poll``), or ``LinkError``.
+
+        With ``request`` a REQUEST_MESSAGE is sent every PARAM_RETRY_S (a
+        refusal just means "not yet", e.g. no position estimate yet).
+        """
+        deadline = time.monotonic() + timeout_s
+        kept = []
+        try:
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise LinkError(f"no {name} from {self.url} within {timeout_s:g} s")
+                if request:
+                    try:
+                        self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name),
+                                     timeout_s=min(remaining, PARAM_RETRY_S))  # fmt: skip
+                    except CommandFailed:
+                        pass
+                msgs = list(self._pending)
+                self._pending.clear()
+                msgs += self._read(max(0.0, min(deadline - time.monotonic(), PARAM_RETRY_S)))
+                for i, msg in enumerate(msgs):
+                    if msg.get_type() == name:
+                        kept.extend(msgs[i + 1 :])
+                        return msg
+                    kept.append(msg)
+                self.keepalive()
+        finally:
+            self._pending.extend(kept)
+
+    def read_param(self, name: str, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> float | None:
+        """A parameter's value (PARAM_REQUEST_READ, retried), None if the vehicle has none."""
+        deadline = time.monotonic() + timeout_s
+        kept = []
+        try:
+            while time.monotonic() < deadline:
+                self.send(M.MAVLink_param_request_read_message(
+                    *self.vehicle_id, name.encode(), -1))  # fmt: skip
+                retry = min(time.monotonic() + PARAM_RETRY_S, deadline)
+                while time.monotonic() < retry:
+                    for msg in self._read(retry - time.monotonic()):
+                        if msg.get_type() == "PARAM_VALUE" and _param_id(msg) == name:
+                            return float(msg.param_value)
+                        kept.append(msg)
+            return None
+        finally:
+            self._pending.extend(kept)
+
+    def set_origin(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
+        """SET_GPS_GLOBAL_ORIGIN (the EKF's origin without GPS); waits for GPS_GLOBAL_ORIGIN."""
+        self.send(M.MAVLink_set_gps_global_origin_message(
+            self.vehicle_id[0], ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM,
+            int(time.time() * 1e6)))  # fmt: skip
+        self.wait_for("GPS_GLOBAL_ORIGIN", timeout_s)
 
     def target(self) -> tuple[int, int]:
         return self.vehicle_id
+
+
+def _param_id(msg) -> str:
+    raw = msg.param_id
+    text = raw.decode("ascii", "replace") if isinstance(raw, bytes | bytearray) else str(raw)
+    return text.rstrip("\x00")

@@ -5,8 +5,10 @@
   change (``controls = u_rad_s / (DIRECT_UNIT_RPM · 2π/60)``), the SITL's
   wire contract.
 * attitude — SET_ATTITUDE_TARGET: q (w-first, FRD→NED) from the commanded
-  roll and pitch and the current heading, body yaw rate and normalized
-  thrust; roll and pitch rates ignored (type_mask 1 | 2).
+  roll and pitch and ``heading_rad``, body yaw rate and normalized thrust;
+  roll and pitch rates ignored (type_mask 1 | 2), and with
+  ``yaw_from_quaternion`` the yaw rate too (type_mask 7: ArduPilot flies the
+  quaternion's yaw).
 
 A non-finite value never goes on the wire: ``BadSetpoint``.
 """
@@ -22,6 +24,7 @@ from quadpilot.model.frames import quaternion_from_euler
 
 DIRECT_UNIT_RPM = 1000.0
 IGNORE_ROLL_PITCH_RATE = 1 | 2
+IGNORE_YAW_RATE = 4
 
 
 class BadSetpoint(ValueError):
@@ -35,6 +38,7 @@ class Setpoint:
     interface: str  # "direct" | "attitude"
     values: tuple[float, float, float, float]
     heading_rad: float = 0.0  # attitude: yaw put into the quaternion
+    yaw_from_quaternion: bool = False  # attitude: body yaw rate ignored (type_mask 7)
 
     def __post_init__(self):
         if self.interface not in ENCODERS:
@@ -54,8 +58,9 @@ def _direct(sp: Setpoint, target: tuple[int, int], time_usec: int):
 def _attitude(sp: Setpoint, target: tuple[int, int], time_usec: int):
     roll, pitch, yaw_rate, thrust = sp.values
     q = [float(c) for c in quaternion_from_euler(roll, pitch, sp.heading_rad)]
+    mask = IGNORE_ROLL_PITCH_RATE | (IGNORE_YAW_RATE if sp.yaw_from_quaternion else 0)
     return mavlink.MAVLink_set_attitude_target_message(
-        (time_usec // 1000) & 0xFFFFFFFF, *target, IGNORE_ROLL_PITCH_RATE, q,
+        (time_usec // 1000) & 0xFFFFFFFF, *target, mask, q,
         0.0, 0.0, yaw_rate, thrust,
     )  # fmt: skip
 
