@@ -219,6 +219,7 @@ class FlightLoop:
         link, hover_u = self.link, self.gains["trim_u"]
         deadline = time.monotonic() + duration_s + self.config.start_timeout_s
         first_s = None
+        link.request_message("ATTITUDE")  # a first tick to answer (a lockstep clock waits)
         while time.monotonic() < deadline:
             for msg in link.poll(self.dt_s * 5):
                 if msg.get_type() != "ATTITUDE":

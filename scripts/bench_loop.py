@@ -1,7 +1,7 @@
 """Flight-loop benchmark: tick compute, loopback latency against a bare pymavlink
 echo, and the highest attitude rate sustained without a missed tick.
 
-1. Tick compute (filter updates for position, velocity and attitude + servo
+1. Tick compute (one stacked filter update for position, velocity and attitude + servo
    + predict), median and p99 in µs, with one OpenBLAS thread and with the
    library's default, in this process (quadpilot.loop.limit_blas_threads).
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
@@ -64,9 +64,9 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
     for _ in range(ticks + WARMUP_TICKS):
         z = rng.normal(0.0, 1e-3, 9)
         t0 = time.perf_counter()
-        est.update({"X": z[0], "Y": z[1], "Z": z[2]})
-        est.update({"u": z[3], "v": z[4], "w": z[5]})
-        est.update({"P": z[6], "Q": z[7], "R": z[8]})
+        # one stacked update, as FlightLoop._batches makes when vision,
+        # velocity and attitude arrive in the same tick
+        est.update(dict(zip(("X", "Y", "Z", "u", "v", "w", "P", "Q", "R"), z)))
         u = servo.command(est.x_dev, ref)
         est.predict(u)
         times.append(time.perf_counter() - t0)
@@ -224,7 +224,7 @@ def main() -> int:
     result["max_sustained_hz"] = ok
     result["loop_blas_threads"] = BLAS_THREADS
 
-    print("tick compute (filter 3 updates + servo + predict)")
+    print("tick compute (filter update (9 outputs) + servo + predict)")
     for c in result["compute"]:
         print(f"  BLAS threads {c['threads']}: median {c['median_us']:7.1f} µs  "
               f"p99 {c['p99_us']:7.1f} µs")  # fmt: skip
