@@ -27,8 +27,15 @@ class UserError(Exception):
     """A problem the user can fix; printed as one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: the usage is what --help is for."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="quadpilot",
         description=(
             "MAVLink companion-computer autopilot for quadrotors: an LQ servo with "

@@ -19,7 +19,7 @@ import numpy as np
 from quadpilot.control.servo import ServoLaw
 from quadpilot.design.gainfile import Gains
 from quadpilot.estimate.kalman import StateEstimator
-from quadpilot.metrics import TrackingMetrics, tilt_from_euler_rad, tracking_metrics
+from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S, Plant
@@ -62,17 +62,19 @@ class FlightRecord:
     def position_error_m(self) -> np.ndarray:
         return np.linalg.norm(self.x[:, S.POS] - self.p_ref_ned_m, axis=1)
 
-    def metrics(self) -> TrackingMetrics:
-        return tracking_metrics(
+    def metrics(self, settle_s: float | None = None) -> TrackingMetrics:
+        """Tracking metrics; the steady window starts after the transient or at ``settle_s``."""
+        return vehicle_metrics(
             self.t_s,
             self.x[:, S.POS],
             self.p_ref_ned_m,
-            tilt_rad=tilt_from_euler_rad(self.x[:, S.PHI], self.x[:, S.THETA]),
-            speed_m_s=np.linalg.norm(self.x[:, S.VEL], axis=1),
-            rate_rad_s=np.linalg.norm(self.x[:, S.RATE], axis=1),
-            inputs=self.u - self.trim_u,
-            input_min=-self.input_limits,
-            input_max=self.input_limits,
+            phi_rad=self.x[:, S.PHI],
+            theta_rad=self.x[:, S.THETA],
+            vel_frd_m_s=self.x[:, S.VEL],
+            rate_frd_rad_s=self.x[:, S.RATE],
+            input_dev=self.u - self.trim_u,
+            input_limits=self.input_limits,
+            settle_s=settle_s,
         )
 
 

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from quadpilot.metrics import TrackingMetrics, tilt_from_euler_rad, tracking_metrics
+from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 
 TRACKING = "tracking"
 MEASURED = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
@@ -59,24 +59,24 @@ class FlightData:
     def series(self, prefix: str, names) -> np.ndarray:
         return np.column_stack([self.columns[f"{prefix}{n}"] for n in names])
 
-    def metrics(self) -> TrackingMetrics:
+    def metrics(self, settle_s: float | None = None) -> TrackingMetrics:
+        """Metrics over the ticks flown in the tracking state (see ``vehicle_metrics``)."""
         keep = self.state == TRACKING
         if not keep.any():
             raise FlightLogError("no ticks in the tracking state: nothing to measure")
         c = {k: v[keep] for k, v in self.columns.items()}
-        limits = np.array(self.meta["input_limits"], float)
-        trim_u = np.array(self.meta["trim_u"], float)
         u = np.column_stack([c[f"sp_{n}"] for n in self.meta["input_names"]])
-        return tracking_metrics(
+        return vehicle_metrics(
             c["t_s"],
             np.column_stack([c["meas_X"], c["meas_Y"], c["meas_Z"]]),
             np.column_stack([c["ref_X"], c["ref_Y"], c["ref_Z"]]),
-            tilt_rad=tilt_from_euler_rad(c["meas_phi"], c["meas_theta"]),
-            speed_m_s=np.column_stack([c["meas_u"], c["meas_v"], c["meas_w"]]),
-            rate_rad_s=np.column_stack([c["meas_P"], c["meas_Q"], c["meas_R"]]),
-            inputs=u - trim_u,
-            input_min=-limits,
-            input_max=limits,
+            phi_rad=c["meas_phi"],
+            theta_rad=c["meas_theta"],
+            vel_frd_m_s=np.column_stack([c["meas_u"], c["meas_v"], c["meas_w"]]),
+            rate_frd_rad_s=np.column_stack([c["meas_P"], c["meas_Q"], c["meas_R"]]),
+            input_dev=u - np.array(self.meta["trim_u"], float),
+            input_limits=self.meta["input_limits"],
+            settle_s=settle_s,
         )
 
 

@@ -151,6 +151,39 @@ def tracking_metrics(
     )
 
 
+def vehicle_metrics(
+    t_s,
+    pos_ned_m,
+    ref_ned_m,
+    *,
+    phi_rad,
+    theta_rad,
+    vel_frd_m_s,
+    rate_frd_rad_s,
+    input_dev,
+    input_limits,
+    settle_s: float | None = None,
+) -> TrackingMetrics:
+    """``tracking_metrics`` from vehicle signals: the one place that maps states to metrics.
+
+    ``input_dev`` (N, m) is the input relative to trim and ``input_limits`` (m,)
+    its symmetric design limits; speed and rate are the vectors' magnitudes.
+    """
+    limits = np.asarray(input_limits, dtype=float)
+    return tracking_metrics(
+        t_s,
+        pos_ned_m,
+        ref_ned_m,
+        tilt_rad=tilt_from_euler_rad(phi_rad, theta_rad),
+        speed_m_s=vel_frd_m_s,
+        rate_rad_s=rate_frd_rad_s,
+        inputs=input_dev,
+        input_min=-limits,
+        input_max=limits,
+        settle_s=settle_s,
+    )
+
+
 def _saturated_fraction(u: np.ndarray | None, input_min, input_max) -> float | None:
     if (input_min is None) != (input_max is None):
         raise MetricsError("metrics: give both input_min and input_max, or neither")

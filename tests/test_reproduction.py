@@ -92,7 +92,8 @@ def test_noisy_flight_rms_and_seeds(airframe, spiral):
     ]
     np.testing.assert_array_equal(runs[0].x, runs[1].x)
     assert not np.array_equal(runs[0].x, runs[2].x)
-    rms = math.sqrt(np.mean(runs[0].position_error_m[runs[0].t_s >= 5.0] ** 2))
+    rms = runs[0].metrics(settle_s=5.0).steady_rms_error_m
+    assert rms == pytest.approx(math.sqrt(np.mean(runs[0].position_error_m[500:] ** 2)))
     assert rms < NOISY_STABLE_RMS_M
 
 

@@ -8,6 +8,8 @@ import json
 import os
 import sys
 
+from quadpilot.commands.simulate import add_settle_argument
+
 HELP = "plots and tracking metrics of a flight log (flight.csv)"
 
 
@@ -15,6 +17,7 @@ def add_arguments(p) -> None:
     p.add_argument("log", metavar="LOG", help="flight.csv written by fly --log or demo")
     p.add_argument("--out", metavar="DIR", help="where the PNGs go (default: next to LOG)")
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    add_settle_argument(p)
 
 
 def write_plots(data, out_dir: str) -> list[str]:
@@ -72,7 +75,7 @@ def run(args) -> int:
 
     try:
         data = read_flight_log(args.log)
-        metrics = data.metrics()
+        metrics = data.metrics(settle_s=args.settle)
     except (FlightLogError, MetricsError) as exc:
         raise UserError(str(exc)) from None
     paths = write_plots(data, args.out or os.path.dirname(os.path.abspath(args.log)))

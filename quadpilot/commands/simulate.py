@@ -26,6 +26,16 @@ def positive(text: str) -> float:
     return value
 
 
+def non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
 def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that flies a trajectory."""
     p.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -45,6 +55,14 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gains", metavar="FILE",
                    help="gain file to fly (default: designed now for the airframe)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    add_settle_argument(p)
+
+
+def add_settle_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--settle", type=non_negative, default=None, metavar="S",
+                   help="start the steady window S seconds in, instead of after the "
+                        "transient (use with --noise, where the error may never stay "
+                        "below 1 cm)")  # fmt: skip
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -101,7 +119,7 @@ def run(args) -> int:
     record = simulate_closed_loop(
         gains, trajectory, duration_s=args.duration, airframe=vehicle, noise=noise
     )
-    metrics = record.metrics()
+    metrics = record.metrics(settle_s=args.settle)
     if args.json:
         json.dump(metrics.to_dict(), sys.stdout)
         sys.stdout.write("\n")

@@ -1,0 +1,41 @@
+"""The command line: every subcommand explains itself, bad flags are one line."""
+
+import subprocess
+import sys
+
+import pytest
+
+from quadpilot.cli import COMMANDS, main
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert f"usage: quadpilot {command}" in out and len(out.splitlines()) > 3
+
+
+@pytest.mark.parametrize(
+    "argv, culprit",
+    [
+        (["simulate", "--settle", "-1"], "--settle"),
+        (["simulate", "--integrators", "3"], "--integrators"),
+        (["gains", "--loop-rate", "abc"], "--loop-rate"),
+        (["simulate", "--no-such-flag"], "--no-such-flag"),
+    ],
+)
+def test_bad_flag_is_one_line_with_status_2(argv, culprit, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert culprit in err and "\n" not in err
+
+
+def test_console_entry_point_runs():
+    done = subprocess.run(
+        [sys.executable, "-m", "quadpilot", "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0 and "simulate" in done.stdout
