@@ -62,6 +62,7 @@ STARTING, VISION_HOLD, LANDING, ATTITUDE_LOST, DONE = (
     "starting", "vision_hold", "landing", "attitude_lost", "done"
 )  # fmt: skip
 BLAS_THREADS = 1  # scripts/bench_loop.py: one thread is faster for 11-state matrices
+YAW_GAIN_TIMEOUT_S = 1.0  # a vehicle without the parameter does not answer
 _LEVEL_STATES = ("P", "Q", "R", "phi", "theta", "psi")
 
 
@@ -85,6 +86,9 @@ class LoopConfig:
     start_timeout_s: float = 5.0  # wall seconds for the first measurements
     position_timeout_s: float = 30.0  # wall seconds for the vehicle's position estimate
     forward_vision: bool = False  # relay VISION_POSITION_ESTIMATE from vision_id to the FC
+    # The controller's yaw angle gain where the vehicle has no parameter for it
+    # (the SITL: the airframe's emulated attitude loop, ``fc_yaw_gain``).
+    yaw_gain_1_s: float | None = None
 
 
 def needed_streams(dt_s: float, config: LoopConfig) -> dict[str, float]:
@@ -113,6 +117,13 @@ def limit_blas_threads(n: int) -> bool:
                 getattr(lib, name)(int(n))
                 return True
     return False
+
+
+def fc_yaw_gain(airframe) -> float:
+    """The yaw angle gain (1/s) of the flight controller the design assumed for ``airframe``."""
+    from quadpilot.model.inputs import attitude_loop_params
+
+    return attitude_loop_params(airframe).angle_gain_1_s
 
 
 class FlightLoop:
@@ -185,6 +196,12 @@ class FlightLoop:
         for name, rate in needed.items():
             link.set_message_rate(name, rate)
         self.adapter.thrust_scale = self._thrust_scale()
+        if profile.yaw_from_quaternion and self.interface != "direct":
+            gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)
+            self.adapter.yaw_gain_1_s = gain or cfg.yaw_gain_1_s
+            if not self.adapter.yaw_gain_1_s:
+                raise LoopError(f"{profile.name}: no {profile.yaw_gain_param} from the vehicle "
+                                "and no yaw gain configured")  # fmt: skip
         if profile.needs_origin:
             link.set_origin()
             link.wait_for("LOCAL_POSITION_NED", cfg.position_timeout_s, request=True)
@@ -228,7 +245,7 @@ class FlightLoop:
                 first_s = t_s if first_s is None else first_s
                 if t_s - first_s >= duration_s:
                     return
-                sp = self.adapter.setpoint(hover_u, msg.yaw, self.dt_s)
+                sp = self.adapter.setpoint(hover_u, msg.yaw)
                 link.send(encode(sp, link.target(), int(t_s * 1e6)))
             link.keepalive()
         raise LoopError(f"pre-stream: {duration_s:g} s of ATTITUDE did not arrive "
@@ -350,7 +367,7 @@ class FlightLoop:
         u = self._command(ref)
         # 5. output.
         if u is not None:
-            sp = self.adapter.setpoint(u, self._latest.get("psi", 0.0), self.dt_s)
+            sp = self.adapter.setpoint(u, self._latest.get("psi", 0.0))
             self.link.send(encode(sp, self.link.target(), int(att.time_s * 1e6)))
             self.setpoints_sent += 1
             # 6. predict.

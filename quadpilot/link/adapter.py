@@ -2,11 +2,14 @@
 
 Runtime state of one flight (mutable): the thrust factor read from the
 vehicle's hover parameter at start-up, and — for stacks that fly the
-quaternion's yaw (``profile.yaw_from_quaternion``) — the yaw target, which
-integrates the servo's yaw-rate command ``psi_target += r_cmd · dt`` and is
-kept within ``YAW_LEAD_MAX_RAD`` of the measured heading (no wind-up while the
-vehicle cannot turn).  With 0 yaw-rate command it holds the heading of tick 0.
-The profile's module docstring states the thrust mapping.
+quaternion's yaw (``profile.yaw_from_quaternion``) — the flight controller's
+yaw angle gain k (ArduPilot ATC_ANG_YAW_P).  Such a stack turns at
+r = k · (psi_target − psi), so the servo's yaw-rate command r_cmd becomes the
+target psi_target = psi + r_cmd / k: the controller then flies r_cmd, as the
+design assumed.  (Integrating r_cmd into a free target instead adds a lag the
+design does not know; it made the yaw channel oscillate in the SITL.)  The
+lead is clipped to ``YAW_LEAD_MAX_RAD``.  The profile's module docstring
+states the thrust mapping.
 """
 
 from __future__ import annotations
@@ -18,17 +21,18 @@ from quadpilot.link.setpoints import Setpoint
 from quadpilot.model.frames import wrap_pi
 
 YAW_LEAD_MAX_RAD = 0.5
-THRUST = 3  # index of normalized thrust in the attitude interface's input
+YAW_RATE, THRUST = 2, 3  # indices in the attitude interface's input
 
 
 class SetpointAdapter:
-    def __init__(self, profile: VehicleProfile, interface: str, thrust_scale: float = 1.0):
+    def __init__(self, profile: VehicleProfile, interface: str, thrust_scale: float = 1.0,
+                 yaw_gain_1_s: float | None = None):  # fmt: skip
         self.profile = profile
         self.interface = interface
         self.thrust_scale = float(thrust_scale)
-        self.yaw_target_rad: float | None = None
+        self.yaw_gain_1_s = yaw_gain_1_s
 
-    def setpoint(self, u: np.ndarray, heading_rad: float, dt_s: float) -> Setpoint:
+    def setpoint(self, u: np.ndarray, heading_rad: float) -> Setpoint:
         """The setpoint for input ``u`` (absolute, our units) at the measured heading."""
         values = [float(v) for v in u]
         if self.interface == "direct":
@@ -36,10 +40,10 @@ class SetpointAdapter:
         values[THRUST] = min(max(values[THRUST] * self.thrust_scale, 0.0), 1.0)
         if not self.profile.yaw_from_quaternion:
             return Setpoint(self.interface, tuple(values), heading_rad=heading_rad)
-        if self.yaw_target_rad is None:
-            self.yaw_target_rad = heading_rad
-        lead = wrap_pi(self.yaw_target_rad + values[2] * dt_s - heading_rad)
+        if not self.yaw_gain_1_s or self.yaw_gain_1_s <= 0:
+            raise ValueError(f"{self.profile.name}: yaw from the quaternion needs the "
+                             f"controller's yaw gain, got {self.yaw_gain_1_s}")  # fmt: skip
+        lead = values[YAW_RATE] / self.yaw_gain_1_s
         lead = min(max(lead, -YAW_LEAD_MAX_RAD), YAW_LEAD_MAX_RAD)
-        self.yaw_target_rad = wrap_pi(heading_rad + lead)
-        return Setpoint(self.interface, tuple(values), heading_rad=self.yaw_target_rad,
+        return Setpoint(self.interface, tuple(values), heading_rad=wrap_pi(heading_rad + lead),
                         yaw_from_quaternion=True)  # fmt: skip

@@ -15,7 +15,7 @@ linearizes with MOT_THST_EXPO, PX4 with THR_MDL_FAC), so the profile scales:
 
 Yaw.  ``yaw_from_quaternion`` (ArduPilot, type_mask 7): the vehicle ignores
 body_yaw_rate and tracks the quaternion's yaw, so the servo's yaw-rate command
-is integrated into a yaw target (``link.adapter``).  Otherwise (PX4, the
+becomes a yaw target ahead of the heading (``link.adapter``).  Otherwise (PX4, the
 built-in SITL) body_yaw_rate is sent as is (type_mask 3).
 
 Vision.  The stacks fuse the vision position themselves; the SITL sends it as
@@ -55,6 +55,7 @@ class VehicleProfile:
     timeout_param: str  # setpoint-loss timeout before the vehicle's failsafe
     timeout_default_s: float
     yaw_from_quaternion: bool  # yaw rate ignored: type_mask 7, yaw in the quaternion
+    yaw_gain_param: str | None = None  # the controller's yaw angle P gain (1/s)
     unused_streams: tuple[str, ...] = ()  # messages to switch off (saves lockstep time)
 
     def supports(self, interface: str) -> bool:
@@ -114,6 +115,7 @@ ARDUPILOT = VehicleProfile(
     timeout_param="GUID_TIMEOUT",
     timeout_default_s=3.0,
     yaw_from_quaternion=True,
+    yaw_gain_param="ATC_ANG_YAW_P",
     unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE"),
 )
 
