@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import json
-import platform
 import pstats
 import sys
 import time
-from pathlib import Path
+
+from benchjson import write_report
 
 from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
 from quadpilot.design.pipeline import design_gains
@@ -112,15 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{SIM_SECONDS:g} simulated s per run; split columns are shares of a cProfile run.")
 
     report = {
-        "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
         "sim_seconds": SIM_SECONDS,
         "repeats_best_of": args.repeats,
         "cases": results,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_report(args.out, report)
     return 0
 
 

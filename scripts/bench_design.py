@@ -11,13 +11,13 @@ numba compilation are not counted), and the total of the medians; "design" is
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from benchjson import write_report
 
 from quadpilot.commands.gains import designs
 from quadpilot.design.gainfile import save_gains
@@ -64,17 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'total'.ljust(width)}  {total * 1e3:10.1f}  {total_write * 1e3:10.1f}")
 
     report = {
-        "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
         "repeats_median_of": args.repeats,
         "design_seconds": seconds,
         "total_seconds": total,
         "design_and_write_seconds": with_write,
         "total_design_and_write_seconds": total_write,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_report(args.out, report)
     return 0
 
 

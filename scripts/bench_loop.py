@@ -30,6 +30,7 @@ import sys
 import time
 
 import numpy as np
+from benchjson import write_report
 
 ECHO_HZ = (100.0, 250.0)
 RATES_HZ = (100.0, 250.0, 500.0, 1000.0, 2000.0)
@@ -240,10 +241,7 @@ def main() -> int:
     print("sustained rates (missed ticks): "
           + ", ".join(f"{r['rate_hz']:g} Hz: {r['missed']}" for r in result["rates"]))  # fmt: skip
     print(f"highest attitude rate without a missed tick: {result['max_sustained_hz']} Hz")
-    os.makedirs("out", exist_ok=True)
-    with open(os.path.join("out", "bench_loop.json"), "w") as f:
-        json.dump(result, f, indent=2)
-    print("wrote out/bench_loop.json")
+    write_report("out/bench_loop.json", result)
     return 0
 
 

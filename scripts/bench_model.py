@@ -13,13 +13,11 @@ same run so the ratios compare like with like.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from benchjson import write_report
 from numba import njit
 
 from quadpilot.model.airframe import load_airframe
@@ -148,7 +146,6 @@ def main(argv: list[str] | None = None) -> int:
         for iface, by_chunk in rtf.items()
     }
     report = {
-        "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
         "physics_dt_s": dt,
         "sim_seconds_per_measurement": SIM_SECONDS,
         "repeats_best_of": r,
@@ -164,10 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         "floor_real_time_factor": FLOOR_REAL_TIME_FACTOR,
         "chunk_sizes_meeting_floor": meets,
     }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_report(args.out, report)
     return 0
 
 

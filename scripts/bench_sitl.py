@@ -14,13 +14,13 @@ Prints a table and writes out/bench_sitl.json.  Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
+
+from benchjson import write_report
 
 from sitl.client import SitlClient
 from sitl.config import SitlConfig
@@ -160,9 +160,7 @@ def main() -> int:
         },
         "mavlink": mavlink.WIRE_PROTOCOL_VERSION,
     }
-    Path("out").mkdir(exist_ok=True)
-    Path("out/bench_sitl.json").write_text(json.dumps(out, indent=2))
-    print("wrote out/bench_sitl.json")
+    write_report("out/bench_sitl.json", out)
     return 0 if out["lockstep"]["meets_floor"] else 1
 
 
