@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "motions": "quadpilot.commands.motions",
     "sitl": "quadpilot.commands.sitl",
     "fly": "quadpilot.commands.fly",
+    "preflight": "quadpilot.commands.preflight",
     "demo": "quadpilot.commands.demo",
     "report": "quadpilot.commands.report",
 }

@@ -1,7 +1,9 @@
 """Fly a reference trajectory on a MAVLink vehicle: the companion-computer job.
 
 Connects (pymavlink connection string), waits for the vehicle's heartbeat,
-sets the stream rates, arms, enters the vehicle's setpoint mode and runs the
+runs the preflight checks (``quadpilot preflight``) and refuses to arm if one
+fails unless --force, then follows the vehicle profile (ArduPilot: EKF origin,
+GUIDED, arm; PX4: arm, 1.5 s pre-stream, OFFBOARD) and runs the
 Kalman filter and LQ servo at the gain file's rate, ticked by the vehicle's
 ATTITUDE stream.  Failsafes: vision lost → level hold, then land; estimate
 outside the box → land; attitude stream lost → stop commanding.  At the end
@@ -41,18 +43,35 @@ def add_link_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", metavar="DIR", help="write DIR/flight.tlog and DIR/flight.csv")
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_flight_arguments(p)
+def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl") -> None:
+    """Where the vehicle is and who it is (shared with preflight)."""
+    from quadpilot.link.profiles import KNOWN_VEHICLES
+
     p.add_argument("--connect", required=True, metavar="URL",
                    help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, "
                         "tcp:HOST:PORT or a serial device DEV,BAUD")  # fmt: skip
-    p.add_argument("--vehicle", choices=("sitl", "ardupilot", "px4"), default="sitl",
-                   help="flight stack on the other end (default: sitl)")  # fmt: skip
+    shown = vehicle_default or "from its heartbeat"
+    p.add_argument("--vehicle", choices=KNOWN_VEHICLES, default=vehicle_default,
+                   help=f"flight stack on the other end (default: {shown})")  # fmt: skip
     p.add_argument("--vehicle-id", type=_ids, default=(1, 1), metavar="SYS,COMP",
                    help="the vehicle's system and component id (default: 1,1)")  # fmt: skip
     p.add_argument("--vision-id", type=_ids, metavar="SYS,COMP",
                    help="the vision source's ids (default: the vehicle's)")  # fmt: skip
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from quadpilot.commands.preflight import DEFAULT_WINDOW_S
+
+    add_flight_arguments(p)
+    add_connection_arguments(p)
     add_link_arguments(p)
+    p.add_argument("--force", action="store_true",
+                   help="arm even if a preflight check fails (you were told why)")  # fmt: skip
+    p.add_argument("--preflight-window", type=float, default=DEFAULT_WINDOW_S, metavar="S",
+                   help="preflight stream sampling, seconds of vehicle time; 0 skips the "
+                        f"stream checks (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
+    p.add_argument("--forward-vision", action="store_true",
+                   help="relay VISION_POSITION_ESTIMATE from --vision-id to the FC")  # fmt: skip
 
 
 def profile_for(vehicle: str):
@@ -60,14 +79,21 @@ def profile_for(vehicle: str):
     from quadpilot.link.profiles import PROFILES
 
     if vehicle not in PROFILES:
-        raise UserError(f"--vehicle {vehicle}: not supported yet (only: {', '.join(PROFILES)})")
+        raise UserError(f"--vehicle {vehicle}: unknown (one of: {', '.join(PROFILES)})")
     return PROFILES[vehicle]
 
 
-def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, config=None,
-        vehicle_id=(1, 1), vision_id=None, on_tick=None):  # fmt: skip
-    """Connect, fly ``trajectory_spec`` for ``duration_s``, land; the finished FlightLoop.
+class PreflightFailed(Exception):
+    """A preflight check failed and the flight was not forced: nothing was armed."""
 
+
+def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, config=None,
+        vehicle_id=(1, 1), vision_id=None, on_tick=None, preflight_window_s=None,
+        force=False):  # fmt: skip
+    """Connect, preflight, fly ``trajectory_spec`` for ``duration_s``, land; the FlightLoop.
+
+    ``preflight_window_s`` None skips the preflight (the demo's own SITL);
+    a failed check raises ``PreflightFailed`` before arming unless ``force``.
     Link failures become ``UserError`` naming the URL; Ctrl-C lands first.
     """
     from quadpilot.cli import UserError
@@ -84,6 +110,16 @@ def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, confi
     loop = None
     try:
         link.open()
+        if preflight_window_s is not None:
+            from quadpilot.commands.preflight import check
+
+            passed = check(link, gains, vehicle=profile.name, window_s=preflight_window_s,
+                           config=config)  # fmt: skip
+            if not passed and not force:
+                raise PreflightFailed("preflight failed (table above): not arming; "
+                                      "fix the vehicle or pass --force")  # fmt: skip
+            if not passed:
+                log.warning("preflight failed: flying anyway (--force)")
         loop = FlightLoop(
             link, gains, lambda start: parse_reference(trajectory_spec, start),
             config or LoopConfig(), csv_path=csv_path, on_tick=on_tick,
@@ -93,7 +129,7 @@ def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, confi
             loop.run(duration_s)
         finally:  # also on Ctrl-C: land and disarm
             loop.finish()
-    except (LinkError, LoopError) as exc:
+    except (LinkError, LoopError, PreflightFailed) as exc:
         raise UserError(str(exc)) from None
     finally:
         link.close()
@@ -118,18 +154,22 @@ def report_flight(loop, args, name: str) -> dict:
 def run(args) -> int:
     from quadpilot.cli import UserError
     from quadpilot.commands.simulate import load_design
-    from quadpilot.loop import LoopConfig
+    from quadpilot.loop import LoopConfig, fc_yaw_gain
 
     if args.noise != "none":
         raise UserError("--noise: a real vehicle brings its own noise (set it in the SITL)")
     profile = profile_for(args.vehicle)
     if not profile.supports(args.interface):
         raise UserError(f"--interface {args.interface}: {profile.name} does not accept it")
-    _, gains = load_design(args)
+    if not args.preflight_window >= 0:
+        raise UserError(f"--preflight-window {args.preflight_window}: must be >= 0")
+    airframe, gains = load_design(args)
+    config = LoopConfig(vision_timeout_s=args.vision_timeout, forward_vision=args.forward_vision,
+                        yaw_gain_1_s=fc_yaw_gain(airframe))  # fmt: skip
     loop = fly(
         args.connect, profile, gains, args.trajectory, duration_s=args.duration,
-        log_dir=args.log, config=LoopConfig(vision_timeout_s=args.vision_timeout),
-        vehicle_id=args.vehicle_id, vision_id=args.vision_id,
+        log_dir=args.log, config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
+        preflight_window_s=args.preflight_window, force=args.force,
     )  # fmt: skip
     report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
     return 0

@@ -147,6 +147,11 @@ class VehicleLink:
         self.close()
 
     @property
+    def autopilot(self) -> int | None:
+        """MAV_AUTOPILOT_* of the vehicle's latest heartbeat."""
+        return self._autopilot
+
+    @property
     def local_address(self) -> tuple[str, int] | None:
         """Our socket's address (UDP/TCP), e.g. to inject test traffic."""
         port = getattr(self._conn, "port", None)
