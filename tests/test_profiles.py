@@ -1,0 +1,182 @@
+"""ArduPilot and PX4 profiles against the SITL personalities over UDP on 127.0.0.1,
+in lockstep: the spiral with the attitude interface, the mode each enters, the
+GUID_OPTIONS trap (preflight names the fix, fly refuses, forcing does not track),
+PX4's OFFBOARD pre-stream; and the thrust and yaw mapping on their own."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from quadpilot.cli import UserError
+from quadpilot.closedloop import PAPER_INITIAL_ERROR
+from quadpilot.commands.fly import fly
+from quadpilot.design.gainfile import load_gains
+from quadpilot.link.adapter import SetpointAdapter
+from quadpilot.link.connection import CommandFailed, VehicleLink
+from quadpilot.link.profiles import ARDUPILOT, PX4, SITL, px4_custom_mode, thrust_scale
+from quadpilot.link.setpoints import encode
+from quadpilot.loop import DONE, FlightLoop, LoopConfig, fc_yaw_gain
+from quadpilot.model.airframe import load_airframe
+from quadpilot.preflight import run_preflight
+from quadpilot.reference.spec import parse_trajectory
+from sitl.config import SitlConfig
+from sitl.setpoints import from_attitude_target
+from sitl.testing import running_sitl
+from sitl.wire import codec
+
+DURATION_S = 30.0
+FORCED_S = 6.0
+TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
+STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
+NOT_TRACKING_M = 0.5  # a climb-rate reading of thrust: the error grows past this
+START_Z_M = -3.0
+WALL_BOUND_S = 120.0
+FLOAT32_TOL = 1e-6
+ARDUPILOT_VISION = {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 0,
+                    "EK3_SRC1_VELZ": 0}  # fmt: skip
+ARDUPILOT_READY = {**ARDUPILOT_VISION, "GUID_OPTIONS": 8}
+PARAMS = {"ardupilot": ARDUPILOT_READY, "px4": {}}
+PROFILE = {"ardupilot": ARDUPILOT, "px4": PX4}
+SETPOINT_MODE_TEXT = {"ardupilot": "mode GUIDED", "px4": "mode OFFBOARD"}
+PRESTREAM_REFUSAL = "OFFBOARD: need >2 Hz setpoints for >1 s"
+
+
+@pytest.fixture(scope="module")
+def airframe():
+    return load_airframe()
+
+
+@pytest.fixture(scope="module")
+def gains(airframe):
+    return load_gains("gains/attitude-2int.json", airframe_hash=airframe.content_hash())
+
+
+def _sitl(personality, params):
+    return SitlConfig(
+        connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
+        start_ned_m=(0.0, 0.0, START_Z_M), personality=personality, params=params,
+    )  # fmt: skip
+
+
+def _url(server):
+    host, port = server.address
+    return f"udpout:{host}:{port}"
+
+
+def _config(airframe):
+    return LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR), yaw_gain_1_s=fc_yaw_gain(airframe))
+
+
+def _fly(server, profile, gains, airframe, duration_s, **kw):
+    modes = set()
+
+    def on_tick(loop):
+        modes.add(loop.link.status.custom_mode)
+
+    loop = fly(_url(server), profile, gains, "spiral", duration_s=duration_s,
+               config=_config(airframe), on_tick=on_tick, preflight_window_s=0.0, **kw)  # fmt: skip
+    return loop, modes
+
+
+@pytest.mark.parametrize("name", ["ardupilot", "px4"])
+def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(airframe, gains, name):
+    profile = PROFILE[name]
+    with running_sitl(_sitl(name, PARAMS[name])) as (server, _):
+        loop, modes = _fly(server, profile, gains, airframe, DURATION_S)
+        armed = server.vehicle.armed
+    m = loop.record().metrics()
+    assert m.transient_s <= TRANSIENT_MAX_S
+    assert m.steady_max_error_m < STEADY_MAX_ERROR_M
+    assert profile.setpoint_custom_mode in modes  # the heartbeat showed the setpoint mode
+    assert SETPOINT_MODE_TEXT[name] in loop.link.statustexts
+    assert loop.state == DONE and not armed  # landed in the profile's land mode, disarmed
+    assert loop.adapter.thrust_scale == pytest.approx(1.0, abs=FLOAT32_TOL)
+
+
+def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_not_track(
+    airframe, gains
+):
+    with running_sitl(_sitl("ardupilot", ARDUPILOT_VISION)) as (server, _):
+        link = VehicleLink(_url(server), ARDUPILOT)
+        link.open()
+        try:
+            checks = {c.name: c for c in run_preflight(link, gains, vehicle="ardupilot",
+                                                       window_s=0.0)}  # fmt: skip
+        finally:
+            link.close()
+        assert checks["GUID_OPTIONS"].passed is False
+        assert checks["GUID_OPTIONS"].fix == "set GUID_OPTIONS 8"
+        assert [n for n, c in checks.items() if c.passed is False] == ["GUID_OPTIONS"]
+        with pytest.raises(UserError, match="preflight failed"):
+            _fly(server, ARDUPILOT, gains, airframe, FORCED_S)
+        assert not server.vehicle.armed and server.vehicle.mode.name == "STABILIZE"
+        loop, modes = _fly(server, ARDUPILOT, gains, airframe, FORCED_S, force=True)
+    assert ARDUPILOT.setpoint_custom_mode in modes
+    flown = loop.record()
+    err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
+    assert np.max(err) > NOT_TRACKING_M
+    assert flown.metrics().transient_s is None  # never settled within 1 cm
+
+
+def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airframe, gains):
+    no_prestream = dataclasses.replace(PX4, prestream_s=0.0)
+    spiral = lambda start: parse_trajectory("spiral", start_ned_m=start)  # noqa: E731
+    with running_sitl(_sitl("px4", {})) as (server, _):
+        link = VehicleLink(_url(server), no_prestream)
+        link.open()
+        try:
+            with pytest.raises(CommandFailed, match="DENIED"):
+                FlightLoop(link, gains, spiral, _config(airframe)).start()
+            assert PRESTREAM_REFUSAL in link.statustexts
+            assert server.vehicle.mode.name == "MANUAL"
+        finally:
+            link.close()
+        link = VehicleLink(_url(server), PX4)
+        link.open()
+        try:
+            loop = FlightLoop(link, gains, spiral, _config(airframe))
+            loop.start()
+            assert server.vehicle.mode.name == "OFFBOARD"
+            assert loop.run(0.5, WALL_BOUND_S) == "tracking"
+            loop.finish()
+        finally:
+            link.close()
+
+
+def test_thrust_maps_our_hover_onto_the_vehicles_and_clips(gains):
+    model_hover = float(gains["trim_u"][3])
+    adapter = SetpointAdapter(PX4, "attitude", thrust_scale(0.35, model_hover))
+    sp = adapter.setpoint(gains["trim_u"], 0.0)
+    assert sp.values[3] == pytest.approx(0.35)
+    assert adapter.setpoint([0, 0, 0, 1.0], 0.0).values[3] == 1.0  # clipped, never > 1
+    assert thrust_scale(None, model_hover) == 1.0
+
+
+def test_ardupilot_yaw_goes_into_the_quaternion_and_px4_uses_the_rate(airframe):
+    gain = fc_yaw_gain(airframe)
+    yaw_rate, heading = 0.1, 0.3
+    ap = SetpointAdapter(ARDUPILOT, "attitude", 1.0, gain).setpoint([0, 0, yaw_rate, 0.4], heading)
+    back = from_attitude_target(_wire(encode(ap, (1, 1))))
+    assert back.yaw_rad == pytest.approx(heading + yaw_rate / gain, abs=FLOAT32_TOL)
+    # The controller's yaw loop, k·(target − heading), turns at the commanded rate.
+    assert gain * (back.yaw_rad - heading) == pytest.approx(yaw_rate, rel=1e-5)
+    px4 = SetpointAdapter(PX4, "attitude").setpoint([0, 0, yaw_rate, 0.4], heading)
+    back = from_attitude_target(_wire(encode(px4, (1, 1))))
+    assert back.yaw_rad is None and back.values[2] == pytest.approx(yaw_rate, abs=FLOAT32_TOL)
+    big = SetpointAdapter(ARDUPILOT, "attitude", 1.0, gain).setpoint([0, 0, 100.0, 0.4], 0.0)
+    assert big.heading_rad == pytest.approx(0.5)  # lead clipped
+
+
+def test_profiles_encode_the_custom_modes():
+    assert px4_custom_mode(6) == PX4.setpoint_custom_mode == 6 << 16
+    assert PX4.mode_name(px4_custom_mode(4, 6)) == "AUTO.LAND"
+    assert ARDUPILOT.setpoint_custom_mode == 4 and ARDUPILOT.mode_name(9) == "LAND"
+    assert not ARDUPILOT.supports("direct") and not PX4.supports("direct")
+    assert SITL.supports("direct") and math.isclose(PX4.prestream_s, 1.5)
+
+
+def _wire(msg):
+    """The message as the vehicle sees it: packed, then decoded (float32 fields)."""
+    return codec(255, 0).decode(bytearray(msg.pack(codec(1, 191))))
