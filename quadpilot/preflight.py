@@ -88,7 +88,7 @@ def run_preflight(
     config = config or LoopConfig()
     profile = profile_for_autopilot(link.autopilot)
     checks = [_identity(link.autopilot, profile, vehicle, gains.interface)]
-    if profile is None:
+    if not checks[0].passed:  # the other checks would test the wrong rules
         return checks
     params = _Params(link)
     if profile.name == "ardupilot":
