@@ -244,14 +244,14 @@ def _streams(link: VehicleLink, dt_s: float, config: LoopConfig, window_s: float
 
 def _stream_check(name, rate_hz, times, rejected, span_s) -> Check:
     label = f"{name} stream"
-    if span_s <= 0 or not times:
-        return Check(label, False, "no samples (is the vehicle's clock running?)",
-                     f"stream {name} at {rate_hz:g} Hz")  # fmt: skip
-    got_hz = len(times) / span_s
+    got_hz = len(times) / span_s if span_s > 0 else 0.0
     detail = f"{got_hz:.0f} Hz (need {rate_hz:g}), {rejected} bad timestamps"
     if rejected:
         return Check(label, False, detail, "timestamps must increase and vision must be "
                      "recent: check the sender's clock and latency")  # fmt: skip
+    if not times:
+        return Check(label, False, "no samples (is the vehicle's clock running?)",
+                     f"stream {name} at {rate_hz:g} Hz")  # fmt: skip
     if got_hz < RATE_FRACTION * rate_hz:
         return Check(label, False, detail, f"stream {name} at {rate_hz:g} Hz "
                      "(SET_MESSAGE_INTERVAL was asked; check the sender and the link)")  # fmt: skip
