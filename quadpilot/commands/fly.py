@@ -140,7 +140,7 @@ def report_flight(loop, args, name: str) -> dict:
     """Print the metrics table (or one JSON object) of a finished flight; the metrics dict."""
     from quadpilot.metrics import format_table
 
-    metrics = loop.record().metrics()
+    metrics = loop.record().metrics(settle_s=args.settle)
     if args.json:
         json.dump(metrics.to_dict(), sys.stdout)
         sys.stdout.write("\n")
