@@ -251,7 +251,8 @@ def _stream_check(name, rate_hz, times, rejected, span_s) -> Check:
                      "recent: check the sender's clock and latency")  # fmt: skip
     if not times:
         return Check(label, False, "no samples (is the vehicle's clock running?)",
-                     f"stream {name} at {rate_hz:g} Hz")  # fmt: skip
+                     f"stream {name} at {rate_hz:g} Hz (a lockstep SITL holds its "
+                     "clock until the first setpoint: use --preflight-window 0)")  # fmt: skip
     if got_hz < RATE_FRACTION * rate_hz:
         return Check(label, False, detail, f"stream {name} at {rate_hz:g} Hz "
                      "(SET_MESSAGE_INTERVAL was asked; check the sender and the link)")  # fmt: skip
