@@ -33,12 +33,12 @@ import numpy as np
 from benchjson import write_report
 
 ECHO_HZ = (100.0, 250.0)
-RATES_HZ = (100.0, 250.0, 500.0, 1000.0, 2000.0)
+RATES_HZ = (100.0, 250.0, 500.0, 1000.0)  # ATTITUDE's ms clock ends at 1 kHz
 COMPUTE_TICKS = 5000
 SEED = 6
 GAINS = "gains/direct-2int.json"
 WARMUP_TICKS = 50
-SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
+SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET = 82, 139
 START_Z_M = -3.0
 
 
@@ -91,14 +91,14 @@ def companion(port: int, echo_ticks: int, loop_s: float) -> None:
     link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
-    reply = encode(Setpoint("direct", tuple(g["trim_u"])), (1, 1))
+    hover = Setpoint("direct", tuple(g["trim_u"]))
     answered = 0
     while answered < echo_ticks:
         msg = conn.recv_msg()
         if msg is None:
             select.select([conn.fd], [], [], 1.0)
         elif msg.get_type() == "ATTITUDE":
-            conn.mav.send(reply)
+            conn.mav.send(encode(hover, (1, 1), msg.time_boot_ms * 1000))
             answered += 1
     loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
                       LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
@@ -122,7 +122,6 @@ class FakeVehicle:
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
         self.peer = None
-        self.t_us = 0
 
     def send(self, msg):
         self.sock.sendto(msg.pack(self.mav), self.peer)
@@ -157,14 +156,27 @@ class FakeVehicle:
                 ready, _, _ = select.select([self.sock], [], [], max(remaining, 0))
                 if not ready:
                     break
-                data = self.sock.recv(65535)
-                if len(data) > 9 and (data[7] | data[8] << 8 | data[9] << 16) in SETPOINT_IDS:
+                if _answers(self.sock.recv(65535), t_us):
                     got = time.perf_counter()
             if got is None:
                 missed += 1
             else:
                 lat.append(got - sent)
         return np.array(lat), missed
+
+
+def _answers(data: bytes, t_us: int) -> bool:
+    """Is ``data`` a MAVLink 2 setpoint stamped with this tick's time?  A late answer
+    to an earlier tick (still in the socket buffer) must not count as a fast one."""
+    if len(data) < 14 or data[0] != 0xFD:
+        return False
+    msgid = data[7] | data[8] << 8 | data[9] << 16
+    payload = data[10:18].ljust(8, b"\0")
+    if msgid == SET_ACTUATOR_CONTROL_TARGET:  # time_usec: compare in ATTITUDE's ms
+        return round(int.from_bytes(payload, "little") / 1000) == t_us // 1000
+    if msgid == SET_ATTITUDE_TARGET:  # time_boot_ms
+        return int.from_bytes(payload[:4], "little") == t_us // 1000
+    return False
 
 
 def _stats_ms(lat: np.ndarray) -> dict:
