@@ -102,6 +102,17 @@ def param_fields(cls: type) -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(cls) if "param" in f.metadata]
 
 
+def finite_number(label: str, text: str) -> float:
+    """``text`` as a finite float; ``label`` (what it is, where) starts the one-line error."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise TrajectoryError(f"{label}={text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise TrajectoryError(f"{label}={text!r} is not finite")
+    return value
+
+
 def check_params(obj: object) -> None:
     """Normalise numeric parameters to float and range-check every parameter of ``obj``."""
     for f in param_fields(type(obj)):

@@ -16,13 +16,12 @@ first row the first point is held, after the last the last point is held
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from quadpilot.reference.base import Trajectory, TrajectoryError, clamp_time_s
+from quadpilot.reference.base import Trajectory, TrajectoryError, clamp_time_s, finite_number
 
 HEADER = ("t", "x", "y", "z")
 MIN_ROWS = 2
@@ -87,7 +86,7 @@ def load_file_trajectory(path: str | Path) -> FileTrajectory:
         if len(row) != len(HEADER):
             raise TrajectoryError(f"{where}: row {line}: {len(row)} fields, expected {len(HEADER)}")
         for j, (name, text) in enumerate(zip(HEADER, row, strict=True)):
-            values[k, j] = _finite_number(f"{where}: row {line}, field '{name}'", text)
+            values[k, j] = finite_number(f"{where}: row {line}, field '{name}'", text)
         t = values[k, 0]
         if t < 0:
             raise TrajectoryError(f"{where}: row {line}, field 't': negative time {t:g}")
@@ -106,13 +105,3 @@ def _numbered_rows(stream):
     reader = csv.reader(stream)
     for row in reader:
         yield reader.line_num, row
-
-
-def _finite_number(where: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise TrajectoryError(f"{where}: not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise TrajectoryError(f"{where}: not finite: {text!r}")
-    return value

@@ -8,10 +8,15 @@ value, bad file) is a one-line ``TrajectoryError`` naming what was wrong.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
-from quadpilot.reference.base import Trajectory, TrajectoryError, param_fields, start_point
+from quadpilot.reference.base import (
+    Trajectory,
+    TrajectoryError,
+    finite_number,
+    param_fields,
+    start_point,
+)
 from quadpilot.reference.csv_file import HEADER, load_file_trajectory
 from quadpilot.reference.hold import HoldTrajectory
 from quadpilot.reference.ramp import RampTrajectory
@@ -37,7 +42,7 @@ def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) 
     if kind == "hold":
         _reject_unknown(kind, params, HOLD_AXES)
         point = [
-            _number(kind, axis, params[axis]) if axis in params else start[i]
+            finite_number(f"{kind}: {axis}", params[axis]) if axis in params else start[i]
             for i, axis in enumerate(HOLD_AXES)
         ]
         return HoldTrajectory(point_ned_m=tuple(point))
@@ -45,7 +50,7 @@ def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) 
     fields = {f.metadata["param"]: f for f in param_fields(cls)}
     _reject_unknown(kind, params, tuple(fields))
     values = {
-        fields[name].name: _number(kind, name, text)
+        fields[name].name: finite_number(f"{kind}: {name}", text)
         if isinstance(fields[name].default, float)
         else text
         for name, text in params.items()
@@ -81,17 +86,6 @@ def _reject_unknown(kind: str, params: dict[str, str], known: tuple[str, ...]) -
             raise TrajectoryError(
                 f"{kind}: unknown parameter {name!r} (expected {', '.join(known) or 'none'})"
             )
-
-
-def _number(kind: str, name: str, text: str) -> float:
-    """A parameter's value as a float; range and finiteness are the trajectory's to check."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise TrajectoryError(f"{kind}: {name}={text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise TrajectoryError(f"{kind}: {name}={text!r} is not finite")
-    return value
 
 
 def _usage(kind: str, cls: type) -> str:
