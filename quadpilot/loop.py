@@ -13,7 +13,9 @@ lost stream.  Every tick, in this fixed order (the order of
 4. command  — servo law on the estimate (tracking), level hold, or a
               keep-alive while the vehicle lands;
 5. output   — the setpoint through the chosen interface;
-6. predict  — one filter prediction with the input just sent;
+6. predict  — one filter prediction with the input just sent; the
+              update's covariance step and the next gain are computed
+              here, after the setpoint is out (``estimate.kalman``);
 7. log      — one CSV row; the tick's compute time (steps 1-6) recorded.
 
 Start-up follows the vehicle profile (``link.profiles``): stream rates, the
@@ -438,7 +440,7 @@ class FlightLoop:
             return
         vision_age_s = t - self._last_vision_s
         if self.state == TRACKING:
-            offset = np.abs(self._position_estimate() - self._start_ned_m)
+            offset = np.abs(self.estimator.position_ned_m - self._start_ned_m)
             if np.any(offset > cfg.box_half_m) or not np.all(np.isfinite(offset)):
                 self._land(f"estimate {offset.max():.2f} m from the start, "
                            f"outside the ±{cfg.box_half_m:g} m box")  # fmt: skip
@@ -477,9 +479,6 @@ class FlightLoop:
             du = -self.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
             u += np.clip(du, -self.servo.limits, self.servo.limits)
         return u
-
-    def _position_estimate(self) -> np.ndarray:
-        return np.array([self.estimator.estimate(n) for n in ("X", "Y", "Z")])
 
     # -- 7. log -------------------------------------------------------------------
 

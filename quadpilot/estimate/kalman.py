@@ -6,6 +6,14 @@ measurement updates with its own rows of H and R (vision at its rate, gyro at
 its own), so multi-rate sensors need no resampling.  The reduced model's
 feedthrough D (rotor spin-up seen by the gyro) is removed from the
 measurement with the input the rotors are actually following.
+
+The measurement update is filterpy's (K = PHᵀ(HPHᵀ + R)⁻¹, x += K(z - Hx),
+Joseph-form P), split in time so the flight loop's message-in → setpoint-out
+path holds only the state step: the gain depends on the prior covariance
+alone, so ``predict`` prepares it for the measurement set the last tick saw,
+and the covariance step of an update runs at the next ``predict`` (after the
+setpoint is out) or before the next update.  ``tests/test_estimator.py``
+checks the split against ``KalmanFilter.update``.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ class StateEstimator:
         n, m = len(gains.state_names), len(gains.input_names)
         self._trim_x = gains["trim_x"][list(gains.state_indices)]
         self._trim_u = gains["trim_u"]
+        self._position_rows = [gains.state_names.index(n) for n in ("X", "Y", "Z")]
         self._out_row = {name: i for i, name in enumerate(gains.output_names)}
         self._out_state = {
             name: gains.state_indices[int(np.argmax(gains["C"][i]))]
@@ -47,6 +56,10 @@ class StateEstimator:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in gains.state_names])
         self._u_held = np.zeros(m)
         self._row_cache: dict[tuple[str, ...], tuple] = {}
+        self._eye = np.eye(n)
+        self._gain_cache: dict[tuple[str, ...], np.ndarray] = {}  # for the current P only
+        self._pending = None  # (K, H, R) of an update whose covariance step is due
+        self._expected: tuple[str, ...] | None = None  # the last update's outputs
         self.rejected = 0
 
     def reset(self, x16: np.ndarray) -> None:
@@ -58,16 +71,24 @@ class StateEstimator:
         """Estimated reduced state, deviation from trim."""
         return self.kf.x
 
-    def estimate(self, name: str) -> float:
-        """Absolute estimate of a reduced state by name (trim added back)."""
-        i = self.gains.state_names.index(name)
-        return float(self.kf.x[i] + self._trim_x[i])
+    @property
+    def position_ned_m(self) -> np.ndarray:
+        """Estimated position X Y Z (m, NED), absolute."""
+        return self.kf.x[self._position_rows] + self._trim_x[self._position_rows]
 
     def predict(self, u_abs: np.ndarray) -> None:
-        """Advance one tick with the input (interface units) applied over it."""
+        """Advance one tick with the input (interface units) applied over it.
+
+        Also finishes the last update's covariance step and prepares the gain
+        for the next tick's measurements: work kept off the update's path.
+        """
+        self._finish_update()
         du = np.asarray(u_abs, float) - self._trim_u
         self.kf.predict(u=du)
         self._u_held = du
+        self._gain_cache.clear()
+        if self._expected is not None:
+            self._gain(self._expected)
 
     def update(self, values: dict[str, float]) -> None:
         """Fuse measured outputs by name (absolute values, SI units)."""
@@ -80,13 +101,38 @@ class StateEstimator:
         if not np.all(np.isfinite(z)):
             self.rejected += 1
             raise MeasurementRejected(f"non-finite measurement: {values}")
-        H, D, trim_y, R = self._rows(tuple(names))
+        key = tuple(names)
+        H, D, trim_y, R = self._rows(key)
         y = z - trim_y - D @ self._u_held
         if "psi" in names:  # heading innovation taken on the circle
             i = names.index("psi")
             predicted = H[i] @ self.kf.x
             y[i] = predicted + math.remainder(y[i] - predicted, 2 * math.pi)
-        self.kf.update(y, R=R, H=H)
+        self._finish_update()  # a second update in one tick starts from the first's P
+        K = self._gain(key)
+        self.kf.x = self.kf.x + K @ (y - H @ self.kf.x)
+        self._pending = (K, H, R)
+        self._expected = key
+
+    def _gain(self, names: tuple[str, ...]) -> np.ndarray:
+        """Kalman gain for these outputs at the current covariance (computed once per P)."""
+        K = self._gain_cache.get(names)
+        if K is None:
+            H, _, _, R = self._rows(names)
+            PHT = self.kf.P @ H.T
+            K = PHT @ np.linalg.inv(H @ PHT + R)
+            self._gain_cache[names] = K
+        return K
+
+    def _finish_update(self) -> None:
+        """The covariance step of the last update: P = (I-KH)P(I-KH)ᵀ + KRKᵀ."""
+        if self._pending is None:
+            return
+        K, H, R = self._pending
+        I_KH = self._eye - K @ H
+        self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
+        self._pending = None
+        self._gain_cache.clear()
 
     def _rows(self, names: tuple[str, ...]):
         """(H, D, trim outputs, R) for a set of measured outputs, built once per set."""
