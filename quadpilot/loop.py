@@ -16,7 +16,8 @@ lost stream.  Every tick, in this fixed order (the order of
 6. predict  — one filter prediction with the input just sent; the
               update's covariance step and the next gain are computed
               here, after the setpoint is out (``estimate.kalman``);
-7. log      — one CSV row; the tick's compute time (steps 1-6) recorded.
+7. log      — one CSV row; the tick's compute time (steps 1-6) recorded;
+              what survives the tick is frozen out of the garbage collector.
 
 Start-up follows the vehicle profile (``link.profiles``): stream rates, the
 thrust factor from the vehicle's hover parameter, ArduPilot's EKF origin and
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import gc
 import glob
 import logging
 import math
@@ -379,6 +381,10 @@ class FlightLoop:
         self._log_row(ref, u, tick_us)
         if self.on_tick is not None:
             self.on_tick(self)
+        # What survives a tick (its log row) is kept for the flight: frozen out of
+        # the collector, whose full passes would otherwise walk the whole history
+        # (25 ms for the 150k rows of 10 min at 250 Hz: six missed ticks).
+        gc.freeze()
 
     def _batches(self) -> list[tuple[dict[str, float], set[str]]]:
         """The buffer as few updates as possible: one per run of distinct outputs.

@@ -2,6 +2,7 @@
 the paper's spiral over MAVLink as well as in one process, the failsafes, and
 bad traffic that changes nothing."""
 
+import gc
 import math
 import select
 import socket
@@ -104,6 +105,14 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
     assert np.max(np.abs(err[tracking] - sim.position_error_m)) <= AGREE_M
     assert loop.state == DONE  # landed and disarmed at the end
+
+
+def test_the_flight_history_is_frozen_out_of_the_garbage_collector(airframe):
+    """A full collection must never walk every logged row (a pause that grows with the flight)."""
+    gc.unfreeze()
+    _, loop = _fly(_gains(airframe, "direct"), SHORT_S)
+    assert len(loop.rows) > 0
+    assert gc.get_freeze_count() >= len(loop.rows)
 
 
 def test_vision_dropout_holds_then_lands_and_disarms(airframe):
