@@ -7,11 +7,15 @@ echo, and the highest attitude rate sustained without a missed tick.
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
    sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
    real time; a companion subprocess on one link socket first answers each
-   ATTITUDE with a fixed setpoint through bare pymavlink (recv_msg / send:
+   ATTITUDE with a hover setpoint through bare pymavlink (recv_msg / send:
    the floor), then runs the FlightLoop on the same socket.  Latency = wall
-   time from ATTITUDE sent to setpoint received, median and p99.
+   time from ATTITUDE sent to the setpoint stamped with its time received,
+   median and p99.  Both phases wait for messages asleep in select (the
+   default) and, in a second run, spinning (``fly --busy-poll``): on a small
+   or virtual machine waking a sleeping process costs hundreds of µs.
 3. Rates: the loop phase at increasing rates; a tick is missed when its
-   setpoint has not arrived before the next ATTITUDE is due.
+   setpoint has not arrived before the next ATTITUDE is due (the first
+   WARMUP_TICKS, start-up, are not counted).
 
 Prints a table and writes out/bench_loop.json.  Usage:
     python scripts/bench_loop.py [--ticks N] [--rates 100,250,...]
@@ -79,7 +83,7 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
 # -- the companion (subprocess) -------------------------------------------------------
 
 
-def companion(port: int, echo_ticks: int, loop_s: float) -> None:
+def companion(port: int, echo_ticks: int, loop_s: float, busy_poll: bool) -> None:
     from quadpilot.link.connection import VehicleLink
     from quadpilot.link.profiles import SITL
     from quadpilot.link.setpoints import Setpoint, encode
@@ -88,7 +92,7 @@ def companion(port: int, echo_ticks: int, loop_s: float) -> None:
 
     limit_blas_threads(BLAS_THREADS)
     g = _gains()
-    link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL)
+    link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL, busy_poll=busy_poll)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
     hover = Setpoint("direct", tuple(g["trim_u"]))
@@ -96,7 +100,7 @@ def companion(port: int, echo_ticks: int, loop_s: float) -> None:
     while answered < echo_ticks:
         msg = conn.recv_msg()
         if msg is None:
-            select.select([conn.fd], [], [], 1.0)
+            select.select([conn.fd], [], [], 0.0 if busy_poll else 1.0)
         elif msg.get_type() == "ATTITUDE":
             conn.mav.send(encode(hover, (1, 1), msg.time_boot_ms * 1000))
             answered += 1
@@ -133,10 +137,10 @@ class FakeVehicle:
         _, self.peer = self.sock.recvfrom(65535)
         self.send(self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3))
 
-    def ticks(self, rate_hz: float, n: int, t_offset_s: float) -> tuple[np.ndarray, int]:
-        """Send n ticks in real time; (latencies s, missed ticks)."""
+    def ticks(self, rate_hz: float, n: int, t_offset_s: float) -> np.ndarray:
+        """Send n ticks in real time; the latency of each (s), NaN where it was missed."""
         M, period = self.M, 1.0 / rate_hz
-        lat, missed = [], 0
+        lat = []
         next_t = time.perf_counter() + 0.05
         for k in range(n):
             t_us = round((t_offset_s + k * period) * 1e6)
@@ -158,11 +162,8 @@ class FakeVehicle:
                     break
                 if _answers(self.sock.recv(65535), t_us):
                     got = time.perf_counter()
-            if got is None:
-                missed += 1
-            else:
-                lat.append(got - sent)
-        return np.array(lat), missed
+            lat.append(math.nan if got is None else got - sent)
+        return np.array(lat)
 
 
 def _answers(data: bytes, t_us: int) -> bool:
@@ -180,29 +181,35 @@ def _answers(data: bytes, t_us: int) -> bool:
 
 
 def _stats_ms(lat: np.ndarray) -> dict:
-    if len(lat) == 0:
-        return {"median_ms": math.nan, "p99_ms": math.nan}
-    return {"median_ms": float(np.median(lat) * 1e3), "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+    """Median and p99 of the answered ticks after the warm-up, and the missed ones."""
+    steady = lat[WARMUP_TICKS:]
+    answered = steady[np.isfinite(steady)]
+    if len(answered) == 0:
+        return {"median_ms": math.nan, "p99_ms": math.nan, "missed": len(steady)}
+    return {"median_ms": float(np.median(answered) * 1e3),
+            "p99_ms": float(np.percentile(answered, 99) * 1e3),
+            "missed": int(len(steady) - len(answered))}  # fmt: skip
 
 
-def bench_link(rate_hz: float, ticks: int, echo: bool) -> dict:
-    """One companion run at rate_hz: (echo phase, if asked) then loop phase."""
+def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) -> dict:
+    """One companion run at rate_hz: (echo phase, if asked) then loop phase, both
+    waiting for messages asleep in select or (``busy_poll``) spinning."""
     vehicle = FakeVehicle()
     echo_ticks = ticks if echo else 0
     loop_s = ticks / rate_hz
     proc = subprocess.Popen(
-        [sys.executable, __file__, "--companion", str(vehicle.port), str(echo_ticks), str(loop_s)],
+        [sys.executable, __file__, "--companion", str(vehicle.port), str(echo_ticks), str(loop_s),
+         "spin" if busy_poll else "sleep"],
         stdout=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
     )  # fmt: skip
     try:
         vehicle.connect()
-        out = {"rate_hz": rate_hz}
+        out = {"rate_hz": rate_hz, "wait": "spin" if busy_poll else "sleep"}
         if echo:
-            lat, missed = vehicle.ticks(rate_hz, echo_ticks, 0.0)
-            out["echo"] = {**_stats_ms(lat[WARMUP_TICKS:]), "missed": missed}
+            out["echo"] = _stats_ms(vehicle.ticks(rate_hz, echo_ticks, 0.0))
             time.sleep(0.2)
-        lat, missed = vehicle.ticks(rate_hz, ticks + 1, 1000.0)  # +1: the tick past loop_s
-        out["loop"] = {**_stats_ms(lat[WARMUP_TICKS:-1]), "missed": max(missed - 1, 0)}
+        # +1: the tick past loop_s, which the loop holds unanswered
+        out["loop"] = _stats_ms(vehicle.ticks(rate_hz, ticks + 1, 1000.0)[:-1])
         stdout, _ = proc.communicate(timeout=60)
         out["loop"].update(json.loads(stdout.strip().splitlines()[-1]))
     finally:
@@ -215,7 +222,7 @@ def bench_link(rate_hz: float, ticks: int, echo: bool) -> dict:
 
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--companion":
-        companion(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
+        companion(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), sys.argv[5] == "spin")
         return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ticks", type=int, default=1000, help="ticks per latency run")
@@ -226,15 +233,25 @@ def main() -> int:
 
     limit_blas_threads(BLAS_THREADS)
     result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]
-    result["latency"] = [bench_link(r, args.ticks, echo=True) for r in ECHO_HZ]
-    rates = [bench_link(float(r), args.ticks, echo=False) for r in args.rates.split(",")]
-    result["rates"] = [{"rate_hz": r["rate_hz"], "missed": r["loop"]["missed"]} for r in rates]
-    ok = None  # the highest rate below the first one that missed a tick
-    for r in sorted(rates, key=lambda r: r["rate_hz"]):
-        if r["loop"]["missed"]:
-            break
-        ok = r["rate_hz"]
-    result["max_sustained_hz"] = ok
+    waits = (False, True)  # asleep in select (the default), busy-poll (fly --busy-poll)
+    result["latency"] = [bench_link(r, args.ticks, True, busy) for busy in waits for r in ECHO_HZ]
+    for r in result["latency"]:
+        e, lp = r["echo"], r["loop"]
+        r["added_median_ms"] = lp["median_ms"] - e["median_ms"]
+        r["p99_ratio"] = lp["p99_ms"] / e["p99_ms"]
+    result["max_sustained_hz"] = {}
+    result["rates"] = []
+    for busy in waits:
+        rates = [bench_link(float(r), args.ticks, False, busy) for r in args.rates.split(",")]
+        wait = "spin" if busy else "sleep"
+        result["rates"] += [{"rate_hz": r["rate_hz"], "wait": wait, "missed": r["loop"]["missed"]}
+                            for r in rates]  # fmt: skip
+        ok = None  # the highest rate below the first one that missed a tick
+        for r in sorted(rates, key=lambda r: r["rate_hz"]):
+            if r["loop"]["missed"]:
+                break
+            ok = r["rate_hz"]
+        result["max_sustained_hz"][wait] = ok
     result["loop_blas_threads"] = BLAS_THREADS
 
     print("tick compute (filter update (9 outputs) + servo + predict)")
@@ -243,16 +260,21 @@ def main() -> int:
               f"p99 {c['p99_us']:7.1f} µs")  # fmt: skip
     print(f"  faster (p99) in this run: {result['faster_blas_threads']} thread(s); "
           f"the loop sets BLAS_THREADS = {BLAS_THREADS}")  # fmt: skip
-    print("latency ATTITUDE -> setpoint over loopback (ms)")
-    print("  rate Hz   echo median  echo p99   loop median  loop p99   added median  missed")
+    print("latency ATTITUDE -> setpoint over loopback (ms); wait: the companion asleep in "
+          "select, or spinning (--busy-poll), echo and loop alike")  # fmt: skip
+    print("  rate Hz  wait   echo median  echo p99   loop median  loop p99   added median  "
+          "p99 ratio  missed")  # fmt: skip
     for r in result["latency"]:
         e, lp = r["echo"], r["loop"]
-        print(f"  {r['rate_hz']:7g}   {e['median_ms']:11.3f}  {e['p99_ms']:8.3f}   "
-              f"{lp['median_ms']:11.3f}  {lp['p99_ms']:8.3f}   "
-              f"{lp['median_ms'] - e['median_ms']:12.3f}  {lp['missed']}")  # fmt: skip
-    print("sustained rates (missed ticks): "
-          + ", ".join(f"{r['rate_hz']:g} Hz: {r['missed']}" for r in result["rates"]))  # fmt: skip
-    print(f"highest attitude rate without a missed tick: {result['max_sustained_hz']} Hz")
+        print(f"  {r['rate_hz']:7g}  {r['wait']:5s}  {e['median_ms']:11.3f}  {e['p99_ms']:8.3f}   "
+              f"{lp['median_ms']:11.3f}  {lp['p99_ms']:8.3f}   {r['added_median_ms']:12.3f}  "
+              f"{r['p99_ratio']:9.2f}  {lp['missed']}")  # fmt: skip
+    print(
+        "sustained rates (missed ticks after the warm-up): "
+        + ", ".join(f"{r['rate_hz']:g} Hz {r['wait']}: {r['missed']}" for r in result["rates"])
+    )
+    for wait, hz in result["max_sustained_hz"].items():
+        print(f"highest attitude rate without a missed tick ({wait}): {hz} Hz")
     write_report("out/bench_loop.json", result)
     return 0
 

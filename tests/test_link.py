@@ -125,10 +125,12 @@ def _heartbeat():
     return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, 0, 0, 2, M.MAV_STATE_STANDBY, 3)
 
 
-def test_link_identifies_the_vehicle_and_counts_strangers_and_garbage(tmp_path):
+@pytest.mark.parametrize("busy_poll", [False, True])
+def test_link_identifies_the_vehicle_and_counts_strangers_and_garbage(tmp_path, busy_poll):
     fake = _FakeVehicle()
     tlog = tmp_path / "flight.tlog"
-    link = VehicleLink(f"udpout:127.0.0.1:{fake.port}", SITL, tlog_path=str(tlog))
+    link = VehicleLink(f"udpout:127.0.0.1:{fake.port}", SITL, tlog_path=str(tlog),
+                       busy_poll=busy_poll)  # fmt: skip
     try:
         opener = threading.Thread(target=link.open, kwargs={"heartbeat_timeout_s": 5.0})
         opener.start()
@@ -154,6 +156,7 @@ def test_link_identifies_the_vehicle_and_counts_strangers_and_garbage(tmp_path):
         assert got[1].roll == pytest.approx(0.1)
         assert link.stats.garbage == 1
         assert link.stats.foreign == 2
+        assert link.poll(POLL_S) == []  # nothing more waits: the wait ends empty
     finally:
         link.close()
         fake.close()

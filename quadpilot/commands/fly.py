@@ -72,6 +72,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"stream checks (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
     p.add_argument("--forward-vision", action="store_true",
                    help="relay VISION_POSITION_ESTIMATE from --vision-id to the FC")  # fmt: skip
+    p.add_argument("--busy-poll", action="store_true",
+                   help="spin on the link instead of sleeping between messages: lowest "
+                        "latency, for a companion with a spare core (uses it fully)")  # fmt: skip
 
 
 def profile_for(vehicle: str):
@@ -89,7 +92,7 @@ class PreflightFailed(Exception):
 
 def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, config=None,
         vehicle_id=(1, 1), vision_id=None, on_tick=None, preflight_window_s=None,
-        force=False):  # fmt: skip
+        force=False, busy_poll=False):  # fmt: skip
     """Connect, preflight, fly ``trajectory_spec`` for ``duration_s``, land; the FlightLoop.
 
     ``preflight_window_s`` None skips the preflight (the demo's own SITL);
@@ -106,7 +109,8 @@ def fly(url, profile, gains, trajectory_spec, *, duration_s, log_dir=None, confi
     if log_dir:
         os.makedirs(log_dir, exist_ok=True)
         tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
-    link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog)
+    link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
+                       busy_poll=busy_poll)  # fmt: skip
     loop = None
     try:
         link.open()
@@ -169,7 +173,7 @@ def run(args) -> int:
     loop = fly(
         args.connect, profile, gains, args.trajectory, duration_s=args.duration,
         log_dir=args.log, config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
-        preflight_window_s=args.preflight_window, force=args.force,
+        preflight_window_s=args.preflight_window, force=args.force, busy_poll=args.busy_poll,
     )  # fmt: skip
     report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
     return 0

@@ -85,8 +85,10 @@ class VehicleLink:
         vision_id: tuple[int, int] | None = None,
         own_id: tuple[int, int] = OWN_ID,
         tlog_path: str | None = None,
+        busy_poll: bool = False,
     ):
         self.url = url
+        self.busy_poll = busy_poll
         self.profile = profile
         self.vehicle_id = vehicle_id
         self.vision_id = vision_id or vehicle_id
@@ -197,7 +199,6 @@ class VehicleLink:
 
     def _read(self, timeout_s: float) -> list:
         out = []
-        conn = self._conn
         waited = False
         while True:
             msgs = self._receive_some()
@@ -205,12 +206,28 @@ class VehicleLink:
                 if out or waited or timeout_s <= 0:
                     return out
                 waited = True
-                if conn.fd is not None:
-                    select.select([conn.fd], [], [], timeout_s)
-                else:
-                    conn.select(timeout_s)
+                self._wait(timeout_s)
                 continue
             out.extend(m for m in msgs if self._accept(m))
+
+    def _wait(self, timeout_s: float) -> None:
+        """Until data waits or ``timeout_s`` passes: asleep in select, or spinning.
+
+        Waking a sleeping process costs a few hundred µs on a small or
+        virtual machine and leaves its caches cold; ``busy_poll`` never
+        sleeps, for the lowest message-in → setpoint-out latency at the cost
+        of one CPU core (``scripts/bench_loop.py`` measures both).
+        """
+        conn = self._conn
+        if conn.fd is None:
+            conn.select(timeout_s)
+        elif not self.busy_poll:
+            select.select([conn.fd], [], [], timeout_s)
+        else:
+            deadline = time.perf_counter() + timeout_s
+            while not select.select([conn.fd], [], [], 0.0)[0]:
+                if time.perf_counter() >= deadline:
+                    return
 
     def _receive_some(self) -> list | None:
         """Messages of one datagram (UDP) or one message (streams); None if nothing waits.
