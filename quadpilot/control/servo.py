@@ -25,35 +25,33 @@ class ServoLaw:
         self.gains = gains
         self.Kx, self.KI, self.KII = gains["Kx"], gains["KI"], gains["KII"]
         self.limits = gains["input_limits"]
+        self._low = -self.limits
         self._trim_u = gains["trim_u"]
         self._trim_tracked = np.array(
             [gains["trim_x"][gains.state_indices[gains.state_names.index(n)]]
              for n in gains.tracked_names]
         )  # fmt: skip
         self._tracked_rows = [gains.state_names.index(n) for n in gains.tracked_names]
-        p = len(gains.tracked_names)
-        self.e_i = np.zeros(p)
-        self.e_ii = np.zeros(p)
+        p, m = len(gains.tracked_names), len(gains.input_names)
+        # [e_I; e_II] in one vector with one gain [K_I K_II] (zero for an absent integrator),
+        # so the tick does one product; e_i and e_ii are views into it.
+        self._e = np.zeros(2 * p)
+        self.e_i, self.e_ii = self._e[:p], self._e[p:]
+        self._K_e = np.hstack([self.KI if self.KI.size else np.zeros((m, p)),
+                               self.KII if self.KII.size else np.zeros((m, p))])  # fmt: skip
         self.saturated = False
 
     def reset(self) -> None:
-        self.e_i[:] = 0.0
-        self.e_ii[:] = 0.0
+        self._e[:] = 0.0
 
     def command(self, x_dev: np.ndarray, reference_abs: np.ndarray) -> np.ndarray:
         """Input (interface units, absolute) for this tick; advances the integrators."""
-        r = np.asarray(reference_abs, float) - self._trim_tracked
-        err = r - x_dev[self._tracked_rows]
         x_t = x_dev.copy()
-        x_t[self._tracked_rows] -= r
-        du = -self.Kx @ x_t
-        if self.gains.n_integrators >= 1:
-            du -= self.KI @ self.e_i
-            if self.gains.n_integrators == 2:
-                du -= self.KII @ self.e_ii
-        clipped = np.clip(du, -self.limits, self.limits)
-        self.saturated = bool(np.any(clipped != du))
+        x_t[self._tracked_rows] -= np.asarray(reference_abs, float) - self._trim_tracked
+        du = -(self.Kx @ x_t) - self._K_e @ self._e
+        clipped = np.minimum(np.maximum(du, self._low), self.limits)
+        self.saturated = bool((clipped != du).any())
         if not self.saturated:
             self.e_ii += self.gains.dt_s * self.e_i
-            self.e_i += self.gains.dt_s * err
+            self.e_i -= self.gains.dt_s * x_t[self._tracked_rows]  # r - I_r x̂
         return self._trim_u + clipped

@@ -92,20 +92,19 @@ class StateEstimator:
 
     def update(self, values: dict[str, float]) -> None:
         """Fuse measured outputs by name (absolute values, SI units)."""
-        names = [k for k in values if k in self._out_row]
-        if len(names) != len(values):
-            unknown = sorted(set(values) - set(names))
+        if not values.keys() <= self._out_row.keys():
             self.rejected += 1
+            unknown = sorted(values.keys() - self._out_row.keys())
             raise MeasurementRejected(f"no such measured output(s): {unknown}")
-        z = np.array([values[k] for k in names], float)
-        if not np.all(np.isfinite(z)):
+        if not all(map(math.isfinite, values.values())):
             self.rejected += 1
             raise MeasurementRejected(f"non-finite measurement: {values}")
-        key = tuple(names)
+        key = tuple(values)
+        z = np.fromiter(values.values(), float, len(key))
         H, D, trim_y, R = self._rows(key)
         y = z - trim_y - D @ self._u_held
-        if "psi" in names:  # heading innovation taken on the circle
-            i = names.index("psi")
+        if "psi" in values:  # heading innovation taken on the circle
+            i = key.index("psi")
             predicted = H[i] @ self.kf.x
             y[i] = predicted + math.remainder(y[i] - predicted, 2 * math.pi)
         self._finish_update()  # a second update in one tick starts from the first's P
