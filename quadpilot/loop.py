@@ -446,9 +446,9 @@ class FlightLoop:
             return
         vision_age_s = t - self._last_vision_s
         if self.state == TRACKING:
-            offset = np.abs(self.estimator.position_ned_m - self._start_ned_m)
-            if np.any(offset > cfg.box_half_m) or not np.all(np.isfinite(offset)):
-                self._land(f"estimate {offset.max():.2f} m from the start, "
+            offset_m = float(np.abs(self.estimator.position_ned_m - self._start_ned_m).max())
+            if not offset_m <= cfg.box_half_m:  # also a NaN estimate
+                self._land(f"estimate {offset_m:.2f} m from the start, "
                            f"outside the ±{cfg.box_half_m:g} m box")  # fmt: skip
             elif vision_age_s > cfg.vision_timeout_s:
                 reason = f"no vision for {vision_age_s:.2f} s (> {cfg.vision_timeout_s:g} s)"

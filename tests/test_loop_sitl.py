@@ -145,6 +145,28 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe):
     assert not armed and z_m == 0.0
 
 
+def test_estimate_outside_the_box_lands_and_disarms(airframe):
+    """The spiral leaves a 0.2 m box within seconds: land, then done when disarmed."""
+    box_m = 0.2
+    config = LoopConfig(box_half_m=box_m, initial_offset=dict(PAPER_INITIAL_ERROR))
+    with running_sitl(_sitl()) as (server, _):
+        link, loop = _loop(_url(server.address), _gains(airframe, "direct"), config)
+        try:
+            state = loop.run(DURATION_S, WALL_BOUND_S)
+        finally:
+            link.close()
+        armed = server.vehicle.armed
+    assert state == DONE and not armed
+    assert [tr.new for tr in loop.transitions[1:]] == [LANDING, DONE]
+    assert f"outside the ±{box_m:g} m box" in loop.transitions[1].reason
+    flown = loop.record()
+    t_land = loop.transitions[1].t_s
+    before = flown.columns["t_s"] < t_land
+    offset = np.abs(flown.series("est_", "XYZ") - flown.series("est_", "XYZ")[0]).max(axis=1)
+    assert np.max(offset[before]) <= box_m + 0.01  # not before it left the box
+    assert offset[np.argmax(~before)] > box_m - 0.01  # but as soon as it did
+
+
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 
 
