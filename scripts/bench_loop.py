@@ -225,7 +225,12 @@ def main() -> int:
         companion(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), sys.argv[5] == "spin")
         return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--ticks", type=int, default=1000, help="ticks per latency run")
+    p.add_argument(
+        "--ticks",
+        type=int,
+        default=2500,
+        help="ticks per latency run; enough for a stable p99 (default: 2500)",
+    )
     p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ))
     args = p.parse_args()
     result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
