@@ -44,6 +44,7 @@ GAINS = "gains/direct-2int.json"
 WARMUP_TICKS = 50
 SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET = 82, 139
 START_Z_M = -3.0
+WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion waits
 
 
 def _gains():
@@ -199,12 +200,12 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
     loop_s = ticks / rate_hz
     proc = subprocess.Popen(
         [sys.executable, __file__, "--companion", str(vehicle.port), str(echo_ticks), str(loop_s),
-         "spin" if busy_poll else "sleep"],
+         WAIT_NAME[busy_poll]],
         stdout=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
     )  # fmt: skip
     try:
         vehicle.connect()
-        out = {"rate_hz": rate_hz, "wait": "spin" if busy_poll else "sleep"}
+        out = {"rate_hz": rate_hz, "wait": WAIT_NAME[busy_poll]}
         if echo:
             out["echo"] = _stats_ms(vehicle.ticks(rate_hz, echo_ticks, 0.0))
             time.sleep(0.2)
@@ -222,7 +223,8 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
 
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--companion":
-        companion(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), sys.argv[5] == "spin")
+        port, echo_ticks, loop_s, wait = sys.argv[2:6]
+        companion(int(port), int(echo_ticks), float(loop_s), wait == WAIT_NAME[True])
         return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
@@ -238,17 +240,16 @@ def main() -> int:
 
     limit_blas_threads(BLAS_THREADS)
     result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]
-    waits = (False, True)  # asleep in select (the default), busy-poll (fly --busy-poll)
-    result["latency"] = [bench_link(r, args.ticks, True, busy) for busy in waits for r in ECHO_HZ]
+    result["latency"] = [bench_link(r, args.ticks, True, busy) for busy in WAIT_NAME
+                         for r in ECHO_HZ]  # fmt: skip
     for r in result["latency"]:
         e, lp = r["echo"], r["loop"]
         r["added_median_ms"] = lp["median_ms"] - e["median_ms"]
         r["p99_ratio"] = lp["p99_ms"] / e["p99_ms"]
     result["max_sustained_hz"] = {}
     result["rates"] = []
-    for busy in waits:
+    for busy, wait in WAIT_NAME.items():
         rates = [bench_link(float(r), args.ticks, False, busy) for r in args.rates.split(",")]
-        wait = "spin" if busy else "sleep"
         result["rates"] += [{"rate_hz": r["rate_hz"], "wait": wait, "missed": r["loop"]["missed"]}
                             for r in rates]  # fmt: skip
         ok = None  # the highest rate below the first one that missed a tick
