@@ -6,16 +6,18 @@ echo, and the highest attitude rate sustained without a missed tick.
    library's default, in this process (quadpilot.loop.limit_blas_threads).
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
    sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
-   real time; a companion subprocess on one link socket first answers each
-   ATTITUDE with a hover setpoint through bare pymavlink (recv_msg / send:
-   the floor), then runs the FlightLoop on the same socket.  Latency = wall
-   time from ATTITUDE sent to the setpoint stamped with its time received,
-   median and p99.  Both phases wait for messages asleep in select (the
-   default) and, in a second run, spinning (``fly --busy-poll``): on a small
-   or virtual machine waking a sleeping process costs hundreds of µs.
-3. Rates: the loop phase at increasing rates; a tick is missed when its
-   setpoint has not arrived before the next ATTITUDE is due (the first
-   WARMUP_TICKS, start-up, are not counted).
+   real time; a companion subprocess on one link socket answers each
+   ATTITUDE with a hover setpoint, in blocks of BLOCK_TICKS that alternate
+   between bare pymavlink (recv_msg / send: the floor, "echo") and the
+   FlightLoop, so both meet the same machine weather in one run.  Latency =
+   wall time from ATTITUDE sent to the setpoint stamped with its time
+   received, median and p99; the first block pair (start-up) and the first
+   SWITCH_TICKS of each block (the hand-over) are not counted.  The
+   companion waits for messages asleep in select (the default) and, in a
+   second run, spinning (``fly --busy-poll``): on a small or virtual machine
+   waking a sleeping process costs hundreds of µs.
+3. Rates: the loop alone at increasing rates; a tick is missed when its
+   setpoint has not arrived before the next ATTITUDE is due.
 
 Prints a table and writes out/bench_loop.json.  Usage:
     python scripts/bench_loop.py [--ticks N] [--rates 100,250,...]
@@ -41,7 +43,9 @@ RATES_HZ = (100.0, 250.0, 500.0, 1000.0)  # ATTITUDE's ms clock ends at 1 kHz
 COMPUTE_TICKS = 5000
 SEED = 6
 GAINS = "gains/direct-2int.json"
-WARMUP_TICKS = 50
+WARMUP_TICKS = 50  # compute bench: first ticks not counted
+BLOCK_TICKS = 250  # echo and loop take turns in blocks of this many ticks
+SWITCH_TICKS = 10  # first ticks of a block, the hand-over, not counted
 SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET = 82, 139
 START_Z_M = -3.0
 WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion waits
@@ -84,7 +88,22 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
 # -- the companion (subprocess) -------------------------------------------------------
 
 
-def companion(port: int, echo_ticks: int, loop_s: float, busy_poll: bool) -> None:
+def phase_of(k: int, block: int, echo: bool) -> str:
+    """Which side answers tick k: with an echo, blocks of ``block`` ticks alternate
+    echo, loop, echo, ... so both meet the same machine weather; else all loop."""
+    return "echo" if echo and (k // block) % 2 == 0 else "loop"
+
+
+def counted(k: int, block: int) -> bool:
+    """Ticks the statistics use: not the first block pair (start-up) and not the
+    first SWITCH_TICKS of a block (the hand-over between echo and loop)."""
+    return k >= 2 * block and k % block >= SWITCH_TICKS
+
+
+def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: bool,
+              busy_poll: bool) -> None:  # fmt: skip
+    """Answer ticks 0..total_ticks-1: echo blocks with bare pymavlink, loop blocks
+    with the FlightLoop on the same socket; exits at tick ``total_ticks``."""
     from quadpilot.link.connection import VehicleLink
     from quadpilot.link.profiles import SITL
     from quadpilot.link.setpoints import Setpoint, encode
@@ -97,17 +116,33 @@ def companion(port: int, echo_ticks: int, loop_s: float, busy_poll: bool) -> Non
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
     hover = Setpoint("direct", tuple(g["trim_u"]))
-    answered = 0
-    while answered < echo_ticks:
+    loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
+                      LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
+    period_ms, loop_k0 = 1000.0 / rate_hz, None
+    tick_msgs = []  # this tick's vision and velocity, which come before its ATTITUDE
+    while True:
         msg = conn.recv_msg()
         if msg is None:
             select.select([conn.fd], [], [], 0.0 if busy_poll else 1.0)
-        elif msg.get_type() == "ATTITUDE":
+            continue
+        if msg.get_type() != "ATTITUDE":
+            tick_msgs.append(msg)
+            continue
+        tick_msgs, msgs = [], [*tick_msgs, msg]
+        k = round(msg.time_boot_ms / period_ms)
+        if k >= total_ticks:
+            break
+        if phase_of(k, block, echo) == "echo":
             conn.mav.send(encode(hover, (1, 1), msg.time_boot_ms * 1000))
-            answered += 1
-    loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
-                      LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
-    loop.run(loop_s, wall_timeout_s=loop_s * 50 + 30)
+            continue
+        link.push_back(msgs)
+        loop_k0 = k if loop_k0 is None else loop_k0
+        # until the first tick of the next echo block (the loop holds it unanswered)
+        end_k = (k // block + 1) * block if echo else total_ticks
+        wall_s = (end_k - k) / rate_hz * 50 + 30
+        loop.run((end_k - loop_k0) * period_ms / 1000.0, wall_timeout_s=wall_s)
+        if end_k >= total_ticks:
+            break
     ticks = [r[-1] for r in loop.rows]
     print(json.dumps({"loop_ticks": len(ticks), "tick_us_median": float(np.median(ticks)),
                       "tick_us_p99": float(np.percentile(ticks, 99))}))  # fmt: skip
@@ -182,35 +217,37 @@ def _answers(data: bytes, t_us: int) -> bool:
 
 
 def _stats_ms(lat: np.ndarray) -> dict:
-    """Median and p99 of the answered ticks after the warm-up, and the missed ones."""
-    steady = lat[WARMUP_TICKS:]
-    answered = steady[np.isfinite(steady)]
+    """Median and p99 of the answered ticks, and how many were missed."""
+    answered = lat[np.isfinite(lat)]
     if len(answered) == 0:
-        return {"median_ms": math.nan, "p99_ms": math.nan, "missed": len(steady)}
+        return {"median_ms": math.nan, "p99_ms": math.nan, "missed": len(lat)}
     return {"median_ms": float(np.median(answered) * 1e3),
             "p99_ms": float(np.percentile(answered, 99) * 1e3),
-            "missed": int(len(steady) - len(answered))}  # fmt: skip
+            "missed": int(len(lat) - len(answered))}  # fmt: skip
 
 
 def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) -> dict:
-    """One companion run at rate_hz: (echo phase, if asked) then loop phase, both
-    waiting for messages asleep in select or (``busy_poll``) spinning."""
+    """One companion run at rate_hz: ``ticks`` counted loop ticks (and as many echo
+    ticks, interleaved in blocks), the companion waiting asleep in select or
+    (``busy_poll``) spinning."""
     vehicle = FakeVehicle()
-    echo_ticks = ticks if echo else 0
-    loop_s = ticks / rate_hz
+    block = BLOCK_TICKS
+    # 2 start-up blocks, then whole blocks of counted ticks per phase
+    blocks = 2 + (1 + echo) * math.ceil(ticks / (block - SWITCH_TICKS))
+    blocks += blocks % 2 if echo else 0
+    total = blocks * block
     proc = subprocess.Popen(
-        [sys.executable, __file__, "--companion", str(vehicle.port), str(echo_ticks), str(loop_s),
-         WAIT_NAME[busy_poll]],
+        [sys.executable, __file__, "--companion", str(vehicle.port), str(total), str(rate_hz),
+         str(block), str(int(echo)), WAIT_NAME[busy_poll]],
         stdout=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
     )  # fmt: skip
     try:
         vehicle.connect()
-        out = {"rate_hz": rate_hz, "wait": WAIT_NAME[busy_poll]}
-        if echo:
-            out["echo"] = _stats_ms(vehicle.ticks(rate_hz, echo_ticks, 0.0))
-            time.sleep(0.2)
-        # +1: the tick past loop_s, which the loop holds unanswered
-        out["loop"] = _stats_ms(vehicle.ticks(rate_hz, ticks + 1, 1000.0)[:-1])
+        lat = vehicle.ticks(rate_hz, total + 1, 0.0)[:-1]  # +1: the tick that ends the loop
+        out = {"rate_hz": rate_hz, "wait": WAIT_NAME[busy_poll], "block_ticks": block}
+        for phase in ("echo", "loop") if echo else ("loop",):
+            keep = [counted(k, block) and phase_of(k, block, echo) == phase for k in range(total)]
+            out[phase] = _stats_ms(lat[np.array(keep)])
         stdout, _ = proc.communicate(timeout=60)
         out["loop"].update(json.loads(stdout.strip().splitlines()[-1]))
     finally:
@@ -223,8 +260,10 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
 
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "--companion":
-        port, echo_ticks, loop_s, wait = sys.argv[2:6]
-        companion(int(port), int(echo_ticks), float(loop_s), wait == WAIT_NAME[True])
+        port, total, rate, block, echo, wait = sys.argv[2:8]
+        companion(
+            int(port), int(total), float(rate), int(block), echo == "1", wait == WAIT_NAME[True]
+        )
         return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
