@@ -1,0 +1,48 @@
+"""The linear noise budget of gain files: rms position error under the paper's noise.
+
+For each design, the stationary rms |p - p_ref| of the linear closed loop
+(plant, Kalman filter, servo at the loop rate) against the noise model in
+its gain file, split by source (quadpilot.design.noise_budget).  It shows
+what a design can reach at best under ``--noise paper`` before any
+nonlinear run, and where the error comes from.  Prints a table and writes
+out/noise_budget.json.
+
+    python scripts/noise_budget.py [FILE ...]   (default: gains/*.json)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from benchjson import write_report
+
+from quadpilot.design.gainfile import load_gains
+from quadpilot.design.noise_budget import noise_budget
+
+CM_PER_M = 100.0
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("files", nargs="*", type=Path, help="gain files (default: gains/*.json)")
+    args = p.parse_args()
+    files = args.files or sorted(Path("gains").glob("*.json"))
+    rows = {}
+    print("rms position error (cm), linear closed loop, the gain file's noise model")
+    print(f"  {'design':24s} {'total':>6s} {'gusts':>6s} {'sensors':>8s} "
+          f"{'gusts, true state':>18s}")  # fmt: skip
+    for path in files:
+        budget = noise_budget(load_gains(path))
+        rows[path.stem] = dataclasses.asdict(budget)
+        cm = {k: v * CM_PER_M for k, v in rows[path.stem].items() if k.endswith("_m")}
+        print(f"  {path.stem:24s} {cm['total_m']:6.2f} {cm['gusts_m']:6.2f} "
+              f"{cm['sensors_m']:8.2f} {cm['gusts_perfect_state_m']:18.2f}")  # fmt: skip
+    write_report("out/noise_budget.json", {"budget_m": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
