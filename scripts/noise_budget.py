@@ -19,7 +19,7 @@ from pathlib import Path
 
 from benchjson import write_report
 
-from quadpilot.design.gainfile import load_gains
+from quadpilot.design.gainfile import GainFileError, load_gains
 from quadpilot.design.noise_budget import noise_budget
 
 CM_PER_M = 100.0
@@ -31,14 +31,19 @@ def main() -> int:
     args = p.parse_args()
     files = args.files or sorted(Path("gains").glob("*.json"))
     rows = {}
+    for path in files:  # all first, so a bad file stops the run before any table
+        try:
+            rows[path.stem] = dataclasses.asdict(noise_budget(load_gains(path)))
+        except GainFileError as exc:
+            p.error(str(exc))
+        except ValueError as exc:  # a loop with no steady state
+            p.error(f"{path}: {exc}")
     print("rms position error (cm), linear closed loop, the gain file's noise model")
     print(f"  {'design':24s} {'total':>6s} {'gusts':>6s} {'sensors':>8s} "
           f"{'gusts, true state':>18s}")  # fmt: skip
-    for path in files:
-        budget = noise_budget(load_gains(path))
-        rows[path.stem] = dataclasses.asdict(budget)
-        cm = {k: v * CM_PER_M for k, v in rows[path.stem].items() if k.endswith("_m")}
-        print(f"  {path.stem:24s} {cm['total_m']:6.2f} {cm['gusts_m']:6.2f} "
+    for name, row in rows.items():
+        cm = {k: v * CM_PER_M for k, v in row.items() if k.endswith("_m")}
+        print(f"  {name:24s} {cm['total_m']:6.2f} {cm['gusts_m']:6.2f} "
               f"{cm['sensors_m']:8.2f} {cm['gusts_perfect_state_m']:18.2f}")  # fmt: skip
     write_report("out/noise_budget.json", {"budget_m": rows})
     return 0

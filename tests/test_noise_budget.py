@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -77,4 +79,4 @@ def test_unstable_loop_has_no_budget(airframe):
     g = design_gains(airframe)
     bad = dict(g.matrices, Kx=-g["Kx"])
     with pytest.raises(ValueError, match="unstable"):
-        noise_budget(type(g)(**{**g.__dict__, "matrices": bad}))
+        noise_budget(dataclasses.replace(g, matrices=bad))

@@ -26,6 +26,8 @@ import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
 from quadpilot.design.gainfile import Gains
+from quadpilot.design.lqservo import selection
+from quadpilot.model import state as S
 
 POSITION_NAMES = ("X", "Y", "Z")
 
@@ -49,9 +51,7 @@ def closed_loop(gains: Gains, perfect_state: bool = False):
     ny = C.shape[0]
     k = gains.n_integrators
     K_e = np.hstack([gains["KI"], gains["KII"]][:k]) if k else np.zeros((m, 0))
-    Ir = np.zeros((p, n))
-    for row, name in enumerate(gains.tracked_names):
-        Ir[row, gains.state_names.index(name)] = 1.0
+    Ir = selection(tuple(S.STATE_NAMES.index(t) for t in gains.tracked_names), gains.state_indices)
     eye = np.eye(n)
     # x̂⁺ = Mx x + Mh x̂⁻ + Mv v
     if perfect_state:
