@@ -39,7 +39,8 @@ import numpy as np
 from benchjson import write_report
 
 ECHO_HZ = (100.0, 250.0)
-RATES_HZ = (100.0, 250.0, 500.0, 1000.0)  # ATTITUDE's ms clock ends at 1 kHz
+RATES_HZ = (100.0, 250.0, 500.0, 1000.0)
+MAX_RATE_HZ = 1000.0  # ATTITUDE's ms clock cannot tell faster ticks apart
 COMPUTE_TICKS = 5000
 SEED = 6
 GAINS = "gains/direct-2int.json"
@@ -173,13 +174,13 @@ class FakeVehicle:
         _, self.peer = self.sock.recvfrom(65535)
         self.send(self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3))
 
-    def ticks(self, rate_hz: float, n: int, t_offset_s: float) -> np.ndarray:
+    def ticks(self, rate_hz: float, n: int) -> np.ndarray:
         """Send n ticks in real time; the latency of each (s), NaN where it was missed."""
         M, period = self.M, 1.0 / rate_hz
         lat = []
         next_t = time.perf_counter() + 0.05
         for k in range(n):
-            t_us = round((t_offset_s + k * period) * 1e6)
+            t_us = round(k * period * 1e6)
             while time.perf_counter() < next_t:
                 pass
             self.send(M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0))
@@ -232,9 +233,8 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
     (``busy_poll``) spinning."""
     vehicle = FakeVehicle()
     block = BLOCK_TICKS
-    # 2 start-up blocks, then whole blocks of counted ticks per phase
+    # 2 start-up blocks, then whole blocks of counted ticks per phase (even with an echo)
     blocks = 2 + (1 + echo) * math.ceil(ticks / (block - SWITCH_TICKS))
-    blocks += blocks % 2 if echo else 0
     total = blocks * block
     proc = subprocess.Popen(
         [sys.executable, __file__, "--companion", str(vehicle.port), str(total), str(rate_hz),
@@ -243,7 +243,7 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
     )  # fmt: skip
     try:
         vehicle.connect()
-        lat = vehicle.ticks(rate_hz, total + 1, 0.0)[:-1]  # +1: the tick that ends the loop
+        lat = vehicle.ticks(rate_hz, total + 1)[:-1]  # +1: the tick that ends the loop
         out = {"rate_hz": rate_hz, "wait": WAIT_NAME[busy_poll], "block_ticks": block}
         for phase in ("echo", "loop") if echo else ("loop",):
             keep = [counted(k, block) and phase_of(k, block, echo) == phase for k in range(total)]
@@ -272,8 +272,18 @@ def main() -> int:
         default=2500,
         help="ticks per latency run; enough for a stable p99 (default: 2500)",
     )
-    p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ))
+    p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ),
+                   help=f"attitude rates for the sustained-rate runs, Hz, comma-separated, "
+                        f"each in (0, {MAX_RATE_HZ:g}] (default: %(default)s)")  # fmt: skip
     args = p.parse_args()
+    if args.ticks < 1:
+        p.error(f"--ticks must be a positive number of ticks, got {args.ticks}")
+    try:
+        rates_hz = [float(r) for r in args.rates.split(",")]
+    except ValueError:
+        p.error(f"--rates must be numbers separated by commas, got {args.rates!r}")
+    if not all(0.0 < r <= MAX_RATE_HZ for r in rates_hz):
+        p.error(f"--rates must each be in (0, {MAX_RATE_HZ:g}] Hz, got {args.rates!r}")
     result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
     from quadpilot.loop import BLAS_THREADS, limit_blas_threads
 
@@ -288,7 +298,7 @@ def main() -> int:
     result["max_sustained_hz"] = {}
     result["rates"] = []
     for busy, wait in WAIT_NAME.items():
-        rates = [bench_link(float(r), args.ticks, False, busy) for r in args.rates.split(",")]
+        rates = [bench_link(r, args.ticks, False, busy) for r in rates_hz]
         result["rates"] += [{"rate_hz": r["rate_hz"], "wait": wait, "missed": r["loop"]["missed"]}
                             for r in rates]  # fmt: skip
         ok = None  # the highest rate below the first one that missed a tick
