@@ -150,6 +150,8 @@ class SitlServer:
         return self.transport.address
 
     def start(self) -> None:
+        """Compile the physics, then listen: no client waits on a first-tick compile."""
+        self.vehicle.plant.warm_up()
         self.transport.open()
         log.info("SITL %s listening on %s:%d", self.personality.name, *self.address)
 

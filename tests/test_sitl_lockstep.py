@@ -9,6 +9,8 @@ trajectory must equal a clean run's bit for bit.
 """
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 
@@ -162,3 +164,22 @@ def test_fuzz_leaves_vehicle_and_trajectory_unchanged():
     assert status.errors_comm == min(bad_total, 65535)
     assert status.errors_count1 + status.errors_count2 + status.errors_count3 > 0
     assert status.errors_count4 > 0
+
+
+def test_the_sitl_compiles_its_physics_before_it_listens():
+    """In a fresh process (numba compiles or loads each kernel at its first call), a
+    started server has every physics kernel ready: its first tick cannot stall."""
+    script = """
+from quadpilot.model import dynamics, plant
+from sitl.config import SitlConfig
+from sitl.server import SitlServer
+kernels = (plant._advance_motor, plant._advance_attitude, dynamics.state_derivative)
+server = SitlServer(SitlConfig(connection="udpin:127.0.0.1:0", clock="lockstep"))
+assert not any(k.signatures for k in kernels[:2]), "stepped before start"
+server.start()
+server.close()
+assert all(k.signatures for k in kernels), [k.signatures for k in kernels]
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr

@@ -32,6 +32,7 @@ from quadpilot.model.inputs import (
     force_torque_map,
     pilot_mix,
 )
+from quadpilot.model.state import ETA, N_STATES
 
 Interface = Literal["direct", "attitude", "rates"]
 INTERFACES = ("direct", "attitude")
@@ -74,6 +75,19 @@ class Plant:
             rotor_speed_max_rad_s=airframe.rotor_speed_max_rad_s,
         )
         return cls(airframe, physics_params(airframe), direct, attitude_loop_params(airframe))
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels now: one throwaway step each.
+
+        A numba function compiles at its first call — seconds on a fresh
+        install.  A lockstep SITL doing that on its first tick stalls its
+        clock past the flight loop's attitude timeout.
+        """
+        x, u = np.zeros(N_STATES), np.zeros(4)
+        x[ETA] = self.direct.eta_base_rad_s
+        for interface in INTERFACES:
+            self.advance(interface, x, u, DEFAULT_PHYSICS_DT_S)
+            self.xdot(interface, x, u)
 
     def motor_commands(self, interface: Interface, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Rotor speed commands (rad/s) for input u through the given interface."""
