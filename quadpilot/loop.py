@@ -153,6 +153,7 @@ class FlightLoop:
         self.trajectory: Trajectory | None = None
         self.state = STARTING
         self.transitions: list[Transition] = []
+        self.tracked_to_end = False  # set by finish: still tracking when flight time ran out
         self.setpoints_sent = 0
         self.filter_rejected = 0
         self.on_tick = on_tick
@@ -295,6 +296,7 @@ class FlightLoop:
 
     def finish(self) -> str:
         """Land and wait for the vehicle to disarm (bounded); close the CSV."""
+        self.tracked_to_end = self.state == TRACKING
         try:
             if self.state in (TRACKING, VISION_HOLD, STARTING):
                 self._land("flight finished")

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from quadpilot.closedloop import PAPER_INITIAL_ERROR, simulate_closed_loop
+from quadpilot.commands.fly import flight_exit_code
 from quadpilot.design.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
@@ -105,6 +106,7 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
     assert np.max(np.abs(err[tracking] - sim.position_error_m)) <= AGREE_M
     assert loop.state == DONE  # landed and disarmed at the end
+    assert loop.tracked_to_end and flight_exit_code(loop) == 0
 
 
 def test_the_flight_history_is_frozen_out_of_the_garbage_collector(airframe):
@@ -115,7 +117,7 @@ def test_the_flight_history_is_frozen_out_of_the_garbage_collector(airframe):
     assert gc.get_freeze_count() >= len(loop.rows)
 
 
-def test_vision_dropout_holds_then_lands_and_disarms(airframe):
+def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
     gains = _gains(airframe, "direct")
     with running_sitl(_sitl()) as (server, client):
         link, loop = _loop(_url(server.address), gains)
@@ -143,6 +145,9 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe):
     in_hold = held.state == VISION_HOLD
     assert np.max(np.abs(held.columns["meas_phi"][in_hold])) < math.radians(10)
     assert not armed and z_m == 0.0
+    # ... and `fly` / `demo` exit 1, naming what ended the flight
+    assert not loop.tracked_to_end and flight_exit_code(loop) == 1
+    assert "no vision" in capsys.readouterr().err
 
 
 def test_estimate_outside_the_box_lands_and_disarms(airframe):

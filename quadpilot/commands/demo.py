@@ -98,7 +98,7 @@ def _progress(duration_s: float):
 
 def run(args) -> int:
     from quadpilot.closedloop import PAPER_INITIAL_ERROR
-    from quadpilot.commands.fly import fly, report_flight
+    from quadpilot.commands.fly import flight_exit_code, fly, report_flight
     from quadpilot.commands.report import write_plots
     from quadpilot.commands.simulate import load_design
     from quadpilot.link.profiles import SITL
@@ -136,4 +136,4 @@ def run(args) -> int:
     if not args.json:
         for path in paths:
             print(f"wrote {path}")
-    return 0
+    return flight_exit_code(loop)

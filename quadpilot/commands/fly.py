@@ -155,6 +155,18 @@ def report_flight(loop, args, name: str) -> dict:
     return metrics.to_dict()
 
 
+def flight_exit_code(loop) -> int:
+    """0 if the flight tracked to its end; else 1, naming what ended it on stderr."""
+    from quadpilot.loop import TRACKING
+
+    if loop.tracked_to_end:
+        return 0
+    ended = next((tr for tr in loop.transitions if tr.old == TRACKING), None)
+    why = f"t = {ended.t_s:.2f} s: {ended.reason}" if ended else f"never tracked ({loop.state})"
+    print(f"flight did not track to its end: {why}", file=sys.stderr)
+    return 1
+
+
 def run(args) -> int:
     from quadpilot.cli import UserError
     from quadpilot.commands.simulate import load_design
@@ -176,4 +188,4 @@ def run(args) -> int:
         preflight_window_s=args.preflight_window, force=args.force, busy_poll=args.busy_poll,
     )  # fmt: skip
     report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
-    return 0
+    return flight_exit_code(loop)
