@@ -15,6 +15,7 @@ from quadpilot.model.airframe import load_airframe
 TICKS = 60
 SEED = 3
 TOL = 1e-12
+RTOL = 1e-12  # the open-loop run grows some states to 1e5: equal to rounding, not to 1e-12 absolute
 VISION = ("X", "Y", "Z")
 ODOMETRY = ("u", "v", "w")
 ATTITUDE = ("P", "Q", "R")
@@ -51,7 +52,8 @@ def _filterpy_update(gains, kf, values, u_held):
 
 
 def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
-    """Full sets, subsets, no measurement, and two updates in one tick."""
+    """Full sets, subsets, no measurement, and two updates in one tick; a set that
+    repeats the last tick's uses the update ``predict`` prepared, others build theirs."""
     rng = np.random.default_rng(SEED)
     est = StateEstimator(gains, initial_std={"X": 0.01, "u": 0.1, "P": 0.02})
     x16 = gains["trim_x"].copy()
@@ -59,7 +61,8 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
     est.reset(x16)
     kf = _reference(gains, est)
     heading = tuple(n for n in ("psi",) if n in gains.output_names)
-    schedule = [VISION + ODOMETRY + ATTITUDE + heading, ATTITUDE, (), VISION]
+    full = VISION + ODOMETRY + ATTITUDE + heading
+    schedule = [full, full, ATTITUDE, (), ATTITUDE, VISION]
     u_held = np.zeros(4)
     for k in range(TICKS):
         sets = [schedule[k % len(schedule)]]
@@ -70,12 +73,12 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
                 values = _absolute(gains, names, kf.x, rng)
                 est.update(values)
                 _filterpy_update(gains, kf, values, u_held)
-                np.testing.assert_allclose(est.x_dev, kf.x, rtol=0, atol=TOL)
+                np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
         u = gains["trim_u"] + rng.normal(0.0, 0.01, 4) * gains["input_limits"]
         est.predict(u)
         u_held = u - gains["trim_u"]
         kf.predict(u=u_held)
-        np.testing.assert_allclose(est.x_dev, kf.x, rtol=0, atol=TOL)
+        np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
         np.testing.assert_allclose(est.kf.P, kf.P, rtol=1e-9, atol=TOL)
 
 

@@ -12,8 +12,10 @@ Joseph-form P), split in time so the flight loop's message-in → setpoint-out
 path holds only the state step: the gain depends on the prior covariance
 alone, so ``predict`` prepares it for the measurement set the last tick saw,
 and the covariance step of an update runs at the next ``predict`` (after the
-setpoint is out) or before the next update.  ``tests/test_estimator.py``
-checks the split against ``KalmanFilter.update``.
+setpoint is out) or before the next update.  ``predict`` also prepares the
+update's affine form for that set, x⁺ = c + K z with c = x⁻ − K ŷ (ŷ the
+predicted output), so a tick's update is one product.
+``tests/test_estimator.py`` checks the split against ``KalmanFilter.update``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class StateEstimator:
         self._trim_x = gains["trim_x"][list(gains.state_indices)]
         self._trim_u = gains["trim_u"]
         self._position_rows = [gains.state_names.index(n) for n in ("X", "Y", "Z")]
+        self._trim_position = self._trim_x[self._position_rows]
         self._out_row = {name: i for i, name in enumerate(gains.output_names)}
         self._out_state = {
             name: gains.state_indices[int(np.argmax(gains["C"][i]))]
@@ -57,7 +60,7 @@ class StateEstimator:
         self._u_held = np.zeros(m)
         self._row_cache: dict[tuple[str, ...], tuple] = {}
         self._eye = np.eye(n)
-        self._gain_cache: dict[tuple[str, ...], np.ndarray] = {}  # for the current P only
+        self._prepared: dict[tuple[str, ...], tuple] = {}  # (K, c, ŷ) for the current x⁻, P
         self._pending = None  # (K, H, R) of an update whose covariance step is due
         self._expected: tuple[str, ...] | None = None  # the last update's outputs
         self.rejected = 0
@@ -65,6 +68,7 @@ class StateEstimator:
     def reset(self, x16: np.ndarray) -> None:
         """Start the estimate at a full 16-state vector (e.g. hover with an offset)."""
         self.kf.x = (np.asarray(x16, float)[list(self.gains.state_indices)] - self._trim_x).copy()
+        self._prepared.clear()
 
     @property
     def x_dev(self) -> np.ndarray:
@@ -74,21 +78,22 @@ class StateEstimator:
     @property
     def position_ned_m(self) -> np.ndarray:
         """Estimated position X Y Z (m, NED), absolute."""
-        return self.kf.x[self._position_rows] + self._trim_x[self._position_rows]
+        return self.kf.x[self._position_rows] + self._trim_position
 
     def predict(self, u_abs: np.ndarray) -> None:
         """Advance one tick with the input (interface units) applied over it.
 
-        Also finishes the last update's covariance step and prepares the gain
-        for the next tick's measurements: work kept off the update's path.
+        Also finishes the last update's covariance step and prepares the
+        update for the set of outputs the last tick measured: work kept off
+        the update's path.
         """
         self._finish_update()
         du = np.asarray(u_abs, float) - self._trim_u
         self.kf.predict(u=du)
         self._u_held = du
-        self._gain_cache.clear()
+        self._prepared.clear()
         if self._expected is not None:
-            self._gain(self._expected)
+            self._prepare(self._expected)
 
     def update(self, values: dict[str, float]) -> None:
         """Fuse measured outputs by name (absolute values, SI units)."""
@@ -101,27 +106,31 @@ class StateEstimator:
             raise MeasurementRejected(f"non-finite measurement: {values}")
         key = tuple(values)
         z = np.fromiter(values.values(), float, len(key))
-        H, D, trim_y, R = self._rows(key)
-        y = z - trim_y - D @ self._u_held
+        self._finish_update()  # a second update in one tick starts from the first's P
+        K, c, y_pred = self._prepare(key)
         if "psi" in values:  # heading innovation taken on the circle
             i = key.index("psi")
-            predicted = H[i] @ self.kf.x
-            y[i] = predicted + math.remainder(y[i] - predicted, 2 * math.pi)
-        self._finish_update()  # a second update in one tick starts from the first's P
-        K = self._gain(key)
-        self.kf.x = self.kf.x + K @ (y - H @ self.kf.x)
+            z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
+        self.kf.x = c + K @ z
+        H, _, _, R = self._rows(key)
         self._pending = (K, H, R)
         self._expected = key
 
-    def _gain(self, names: tuple[str, ...]) -> np.ndarray:
-        """Kalman gain for these outputs at the current covariance (computed once per P)."""
-        K = self._gain_cache.get(names)
-        if K is None:
-            H, _, _, R = self._rows(names)
+    def _prepare(self, names: tuple[str, ...]) -> tuple:
+        """(K, c, ŷ) for these outputs at the current x⁻ and P, computed once per tick.
+
+        ŷ = H x⁻ + trim + D u_held is the predicted absolute output, K the
+        Kalman gain, and c = x⁻ − K ŷ, so that x⁺ = x⁻ + K (z − ŷ) = c + K z.
+        """
+        prepared = self._prepared.get(names)
+        if prepared is None:
+            H, D, trim_y, R = self._rows(names)
             PHT = self.kf.P @ H.T
             K = PHT @ np.linalg.inv(H @ PHT + R)
-            self._gain_cache[names] = K
-        return K
+            y_pred = H @ self.kf.x + trim_y + D @ self._u_held
+            prepared = (K, self.kf.x - K @ y_pred, y_pred)
+            self._prepared[names] = prepared
+        return prepared
 
     def _finish_update(self) -> None:
         """The covariance step of the last update: P = (I-KH)P(I-KH)ᵀ + KRKᵀ."""
@@ -131,7 +140,7 @@ class StateEstimator:
         I_KH = self._eye - K @ H
         self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
         self._pending = None
-        self._gain_cache.clear()
+        self._prepared.clear()
 
     def _rows(self, names: tuple[str, ...]):
         """(H, D, trim outputs, R) for a set of measured outputs, built once per set."""
