@@ -31,27 +31,31 @@ class ServoLaw:
             [gains["trim_x"][gains.state_indices[gains.state_names.index(n)]]
              for n in gains.tracked_names]
         )  # fmt: skip
-        self._tracked_rows = [gains.state_names.index(n) for n in gains.tracked_names]
-        p, m = len(gains.tracked_names), len(gains.input_names)
-        # [e_I; e_II] in one vector with one gain [K_I K_II] (zero for an absent integrator),
-        # so the tick does one product; e_i and e_ii are views into it.
-        self._e = np.zeros(2 * p)
-        self.e_i, self.e_ii = self._e[:p], self._e[p:]
-        self._K_e = np.hstack([self.KI if self.KI.size else np.zeros((m, p)),
-                               self.KII if self.KII.size else np.zeros((m, p))])  # fmt: skip
+        rows = [gains.state_names.index(n) for n in gains.tracked_names]
+        contiguous = rows == list(range(rows[0], rows[0] + len(rows)))
+        self._tracked_rows = slice(rows[0], rows[0] + len(rows)) if contiguous else rows
+        n, p, m = len(gains.state_names), len(gains.tracked_names), len(gains.input_names)
+        # z = [x̂ - I_rᵀ r; e_I; e_II] in one vector with one gain [K_x K_I K_II] (zero
+        # for an absent integrator), so the tick does one product; e_i, e_ii are views.
+        self._z = np.zeros(n + 2 * p)
+        self._x_t, self.e_i, self.e_ii = self._z[:n], self._z[n : n + p], self._z[n + p :]
+        self._K = np.hstack([self.Kx, self.KI if self.KI.size else np.zeros((m, p)),
+                             self.KII if self.KII.size else np.zeros((m, p))])  # fmt: skip
+        self._dt_s = gains.dt_s
         self.saturated = False
 
     def reset(self) -> None:
-        self._e[:] = 0.0
+        self._z[:] = 0.0
 
     def command(self, x_dev: np.ndarray, reference_abs: np.ndarray) -> np.ndarray:
         """Input (interface units, absolute) for this tick; advances the integrators."""
-        x_t = x_dev.copy()
-        x_t[self._tracked_rows] -= np.asarray(reference_abs, float) - self._trim_tracked
-        du = -(self.Kx @ x_t) - self._K_e @ self._e
+        x_t = self._x_t
+        x_t[:] = x_dev
+        x_t[self._tracked_rows] -= reference_abs - self._trim_tracked
+        du = -(self._K @ self._z)
         clipped = np.minimum(np.maximum(du, self._low), self.limits)
         self.saturated = bool((clipped != du).any())
         if not self.saturated:
-            self.e_ii += self.gains.dt_s * self.e_i
-            self.e_i -= self.gains.dt_s * x_t[self._tracked_rows]  # r - I_r x̂
+            self.e_ii += self._dt_s * self.e_i
+            self.e_i -= self._dt_s * x_t[self._tracked_rows]  # r - I_r x̂
         return self._trim_u + clipped
