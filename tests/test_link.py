@@ -155,8 +155,8 @@ def test_link_identifies_the_vehicle_and_counts_strangers_and_garbage(tmp_path, 
         assert [m.get_type() for m in got] == ["HEARTBEAT", "ATTITUDE"]
         assert got[1].roll == pytest.approx(0.1)
         assert link.stats.garbage == 1
+        assert link.poll(POLL_S) == []  # only the stranger waits: the wait ends empty
         assert link.stats.foreign == 2
-        assert link.poll(POLL_S) == []  # nothing more waits: the wait ends empty
     finally:
         link.close()
         fake.close()

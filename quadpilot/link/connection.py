@@ -186,11 +186,12 @@ class VehicleLink:
             )
 
     def poll(self, timeout_s: float) -> list:
-        """Accepted messages waiting (waiting up to ``timeout_s`` for the first)."""
+        """Accepted messages: those pushed back, else the next datagram's (waiting up
+        to ``timeout_s`` for it)."""
         if self._pending:
             out = list(self._pending)
             self._pending.clear()
-            return out + self._read(0.0)
+            return out
         return self._read(timeout_s)
 
     def push_back(self, msgs) -> None:
@@ -198,17 +199,25 @@ class VehicleLink:
         self._pending.extendleft(reversed(list(msgs)))
 
     def _read(self, timeout_s: float) -> list:
-        out = []
+        """Accepted messages of the first datagram (or stream message) that has any.
+
+        It returns as soon as it has some rather than drain the socket: the
+        ATTITUDE that starts a tick is handled without first asking the
+        socket once more (an empty non-blocking read costs a few µs on the
+        message-in → setpoint-out path); what else waits is the next read's.
+        """
         waited = False
         while True:
             msgs = self._receive_some()
             if msgs is None:
-                if out or waited or timeout_s <= 0:
-                    return out
+                if waited or timeout_s <= 0:
+                    return []
                 waited = True
                 self._wait(timeout_s)
                 continue
-            out.extend(m for m in msgs if self._accept(m))
+            out = [m for m in msgs if self._accept(m)]
+            if out:
+                return out
 
     def _wait(self, timeout_s: float) -> None:
         """Until data waits or ``timeout_s`` passes: asleep in select, or spinning.
