@@ -168,6 +168,7 @@ class FlightLoop:
         self._last_vision_s: float | None = None
         self._state_since_s = 0.0
         self._start_ned_m = np.zeros(3)
+        self._start_ned_list = [0.0, 0.0, 0.0]
         self._ref_extra = np.zeros(len(self._tracked_rows) - 3)
         self._last_tick_wall = time.monotonic()
         self._held_tick = None  # an ATTITUDE past ``until_s``, answered by the next run()
@@ -423,6 +424,7 @@ class FlightLoop:
             x16[S.STATE_NAMES.index(name)] += offset
         self.estimator.reset(x16)
         self._start_ned_m = np.array([self._latest[n] for n in ("X", "Y", "Z")])
+        self._start_ned_list = self._start_ned_m.tolist()
         self.trajectory = self._make_trajectory(self._start_ned_m)
         extra = [self._latest.get(n, 0.0) for n in self.gains.tracked_names[3:]]
         self._ref_extra = np.array(extra, float)  # e.g. hold the heading of tick 0
@@ -430,7 +432,8 @@ class FlightLoop:
         self._enter(TRACKING, "tick 0: estimate started at the first measurements")
 
     def _reference(self, t_s: float) -> np.ndarray:
-        return np.concatenate([self.trajectory.position_ned_m(t_s), self._ref_extra])
+        position = self.trajectory.position_ned_m(t_s)
+        return np.concatenate([position, self._ref_extra]) if self._ref_extra.size else position
 
     # -- 3. supervise: THE failsafe decision, the only place states change --------
 
@@ -448,8 +451,10 @@ class FlightLoop:
             return
         vision_age_s = t - self._last_vision_s
         if self.state == TRACKING:
-            offset_m = float(np.abs(self.estimator.position_ned_m - self._start_ned_m).max())
-            if not offset_m <= cfg.box_half_m:  # also a NaN estimate
+            position = self.estimator.position_ned_m.tolist()  # floats: cheaper than ufuncs
+            if not all(abs(p - s) <= cfg.box_half_m  # False for a NaN estimate too
+                       for p, s in zip(position, self._start_ned_list)):  # fmt: skip
+                offset_m = float(np.abs(self.estimator.position_ned_m - self._start_ned_m).max())
                 self._land(f"estimate {offset_m:.2f} m from the start, "
                            f"outside the ±{cfg.box_half_m:g} m box")  # fmt: skip
             elif vision_age_s > cfg.vision_timeout_s:

@@ -127,8 +127,8 @@ class MeasurementDecoder:
 
 
 def _check_finite(kind: str, values: dict[str, float]) -> None:
-    bad = {k: v for k, v in values.items() if not math.isfinite(v)}
-    if bad:
+    if not all(map(math.isfinite, values.values())):
+        bad = {k: v for k, v in values.items() if not math.isfinite(v)}
         raise Rejected("non_finite", f"{kind}: non-finite {bad}")
 
 

@@ -43,8 +43,9 @@ class Setpoint:
     def __post_init__(self):
         if self.interface not in ENCODERS:
             raise BadSetpoint(f"setpoint interface {self.interface!r}: expected direct or attitude")
-        values = tuple(float(v) for v in self.values)
-        if len(values) != 4 or not all(math.isfinite(v) for v in (*values, self.heading_rad)):
+        values = tuple(map(float, self.values))
+        if not (len(values) == 4 and all(map(math.isfinite, values))
+                and math.isfinite(self.heading_rad)):  # fmt: skip
             raise BadSetpoint(f"setpoint {values} heading {self.heading_rad}: need 4 finite values")
         object.__setattr__(self, "values", values)
 
