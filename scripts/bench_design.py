@@ -35,18 +35,19 @@ def main(argv: list[str] | None = None) -> int:
 
     airframe = load_airframe()
     # The same design list `quadpilot gains` (all defaults) regenerates.
-    todo = designs(argparse.Namespace(interface="all", integrators="all", heading="all"))
+    todo = designs(argparse.Namespace(interface="all", integrators="all", heading="all",
+                                      model="all"))  # fmt: skip
     design_gains(airframe)  # warm-up
     seconds: dict[str, float] = {}
     with_write: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for interface, n, heading in todo:
-            name = design_name(interface, n, heading)
+        for interface, n, heading, model in todo:
+            name = design_name(interface, n, heading, model)
             times, write_times = [], []
             for _ in range(args.repeats):
                 t0 = time.perf_counter()
                 gains = design_gains(
-                    airframe, interface=interface, n_integrators=n, heading=heading
+                    airframe, interface=interface, n_integrators=n, heading=heading, model=model
                 )
                 t1 = time.perf_counter()
                 save_gains(gains, Path(tmp) / f"{name}.json")

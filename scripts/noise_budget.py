@@ -20,7 +20,7 @@ from pathlib import Path
 from benchjson import write_report
 
 from quadpilot.design.gainfile import GainFileError, load_gains
-from quadpilot.design.noise_budget import noise_budget
+from quadpilot.design.noise_budget import gust_budget_by_channel, noise_budget
 
 CM_PER_M = 100.0
 
@@ -28,12 +28,17 @@ CM_PER_M = 100.0
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("files", nargs="*", type=Path, help="gain files (default: gains/*.json)")
+    p.add_argument("--channels", action="store_true",
+                   help="also split the gust part by gust channel (u v w P Q R)")  # fmt: skip
     args = p.parse_args()
     files = args.files or sorted(Path("gains").glob("*.json"))
     rows = {}
     for path in files:  # all first, so a bad file stops the run before any table
         try:
-            rows[path.stem] = dataclasses.asdict(noise_budget(load_gains(path)))
+            gains = load_gains(path)
+            rows[path.stem] = dataclasses.asdict(noise_budget(gains))
+            if args.channels:
+                rows[path.stem]["gust_channels"] = gust_budget_by_channel(gains)
         except GainFileError as exc:
             p.error(str(exc))
         except ValueError as exc:  # a loop with no steady state
@@ -45,6 +50,12 @@ def main() -> int:
         cm = {k: v * CM_PER_M for k, v in row.items() if k.endswith("_m")}
         print(f"  {name:24s} {cm['total_m']:6.2f} {cm['gusts_m']:6.2f} "
               f"{cm['sensors_m']:8.2f} {cm['gusts_perfect_state_m']:18.2f}")  # fmt: skip
+    if args.channels:
+        print("\ngust part by channel, rms cm (kalman filter in the loop)")
+        print(f"  {'design':24s} " + " ".join(f"{c:>6s}" for c in ("u", "v", "w", "P", "Q", "R")))
+        for name, row in rows.items():
+            ch = row["gust_channels"]
+            print(f"  {name:24s} " + " ".join(f"{ch[c]['rms_m'] * CM_PER_M:6.2f}" for c in ch))
     write_report("out/noise_budget.json", {"budget_m": rows})
     return 0
 

@@ -1,10 +1,12 @@
 """Reproduce Bauer et al. Fig. 3 and Fig. 4 on the nonlinear model, plus beyond-the-paper runs.
 
-Flies the default spiral with 0, 1 and 2 servo integrators for the direct
-(the paper's) and attitude interfaces, noise-free, then the direct double
-integrator with the paper's noise (seed 0) and on vehicles with mass and
-inertia scaled x0.8 / x1.2 (gains from the nominal airframe).  Writes
-fig3_spiral.png, fig4_tracking_error.png and results.md to --out.
+Flies the default spiral with 0, 1 and 2 servo integrators for three designs,
+noise-free: the paper's own (direct interface, 11-state model, ``direct-paper``),
+ours on the direct interface (rotor speeds kept) and on the attitude interface;
+then both direct double integrators with the paper's noise (seed 0), and ours
+on vehicles with mass and inertia scaled x0.8 / x1.2 (gains from the nominal
+airframe).  Writes fig3_spiral.png, fig4_tracking_error.png and results.md to
+--out.
 
     python scripts/reproduce_paper.py [--out docs/figures] [--duration 40]
 """
@@ -29,7 +31,9 @@ from quadpilot.model import state as S  # noqa: E402
 from quadpilot.model.airframe import load_airframe  # noqa: E402
 from quadpilot.reference.spec import parse_trajectory  # noqa: E402
 
-INTERFACES = ("direct", "attitude")
+# design -> (interface, design model; None: the interface's default)
+DESIGNS = {"direct-paper": ("direct", "reduced"), "direct": ("direct", None),
+           "attitude": ("attitude", None)}  # fmt: skip
 INTEGRATORS = (0, 1, 2)
 LATE_WINDOW_START_S = 10.0  # "max error after 10 s" column
 MODEL_ERROR_SCALES = (0.8, 1.2)  # mass and inertia factors of the flown vehicle
@@ -72,14 +76,14 @@ def plot_spiral(record: FlightRecord, title: str, path: Path) -> None:
 
 
 def plot_errors(records: dict[str, dict[int, FlightRecord]], path: Path) -> None:
-    """Fig. 4: |p - p_ref| against time on a log axis, one panel per interface."""
+    """Fig. 4: |p - p_ref| against time on a log axis, one panel per design."""
     fig, axes = plt.subplots(1, len(records), figsize=(5.5 * len(records), 4), sharey=True)
-    for ax, (interface, by_n) in zip(np.atleast_1d(axes), records.items()):
+    for ax, (design, by_n) in zip(np.atleast_1d(axes), records.items()):
         for n, record in by_n.items():
             ax.semilogy(record.t_s, record.position_error_m, lw=1.0, label=f"{n} integrator(s)")
         ax.set_ylim(bottom=ERROR_AXIS_FLOOR_M)
         ax.axhline(TRANSIENT_THRESHOLD_M, color="k", ls=":", lw=1.0, label="1 cm")
-        ax.set_title(f"{interface} interface, spiral")
+        ax.set_title(f"{design}, spiral")
         ax.set_xlabel("time (s)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(loc="lower left", fontsize=8)
@@ -122,26 +126,28 @@ def main(argv: list[str] | None = None) -> int:
 
     airframe = load_airframe()
     gains = {
-        (itf, n): design_gains(airframe, interface=itf, n_integrators=n)
-        for itf in INTERFACES
+        (name, n): design_gains(airframe, interface=itf, n_integrators=n, model=model)
+        for name, (itf, model) in DESIGNS.items()
         for n in INTEGRATORS
     }
     paper = {
-        itf: {n: fly(gains[itf, n], airframe, args.duration) for n in INTEGRATORS}
-        for itf in INTERFACES
+        name: {n: fly(gains[name, n], airframe, args.duration) for n in INTEGRATORS}
+        for name in DESIGNS
     }
-    rows = {f"{itf} {n}-int": paper[itf][n] for itf in INTERFACES for n in INTEGRATORS}
+    rows = {f"{name} {n}-int": paper[name][n] for name in DESIGNS for n in INTEGRATORS}
+    for name in ("direct-paper", "direct"):
+        g = gains[name, 2]
+        rows[f"{name} 2-int, paper noise (seed 0)"] = fly(
+            g, airframe, args.duration, NoiseSettings.paper(g, NOISE_SEED)
+        )
     g2 = gains["direct", 2]
-    rows["direct 2-int, paper noise (seed 0)"] = fly(
-        g2, airframe, args.duration, NoiseSettings.paper(g2, NOISE_SEED)
-    )
     for scale in MODEL_ERROR_SCALES:
         vehicle = airframe.scaled(mass=scale, inertia=scale)
         rows[f"direct 2-int, mass & inertia x{scale:g}"] = fly(g2, vehicle, args.duration)
 
     plot_spiral(
         paper["direct"][2],
-        "Spiral, direct interface, double integrator",
+        "Spiral, direct interface, double integrator (ours)",
         args.out / "fig3_spiral.png",
     )
     plot_errors(paper, args.out / "fig4_tracking_error.png")

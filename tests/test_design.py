@@ -157,7 +157,7 @@ def test_van_loan_scalar_closed_form():
 def _tracking_error(g, t_end=200.0, v=0.1, a=0.0):
     """Final X error of the discrete servo on the linear model, r = v t + a t²/2."""
     Phi, Gam = zoh(g["A"], g["B"], g.dt_s)
-    x = np.zeros(11)
+    x = np.zeros(len(g.state_names))  # X Y Z lead every design model
     ei, eii = np.zeros(3), np.zeros(3)
     for k in range(int(t_end / g.dt_s)):
         t = k * g.dt_s

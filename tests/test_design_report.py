@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from quadpilot.commands import gains as gains_command
-from quadpilot.design.pipeline import design_gains
+from quadpilot.design.pipeline import design_gains, design_name
 from quadpilot.design.report import analyse, write_report
 from quadpilot.model.airframe import load_airframe
 
@@ -65,7 +65,7 @@ def test_report_has_sections_and_provenance(written, gains):
 
 def test_weight_table_in_human_units(written, gains):
     md = _section(written[2], "Weights")
-    assert "| P Q | 2 °/s |" in md
+    assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s (issue 4)
     assert "| u v w | 0.5 m/s | 4 |" in md
     assert md.count("±1000 RPM") == 4
     q = np.diag(gains["servo_Q"])
@@ -74,7 +74,8 @@ def test_weight_table_in_human_units(written, gains):
 
 def test_rank_lines_full_deficient_reduced_complete(written):
     md = _section(written[2], "Controllability and observability")
-    assert "reduced model: controllable rank 11/11, observable rank 11/11" in md
+    # direct-2int keeps the rotor speeds: 15 states (issue 4)
+    assert "reduced model: controllable rank 15/15, observable rank 15/15" in md
     full = re.search(r"16-state model: controllable rank (\d+)/16, observable rank (\d+)/16", md)
     assert full is not None
     # Without psi measured the 16-state model loses observability of psi's zero pole
@@ -154,7 +155,7 @@ def test_mismatched_airframe_refused(gains, airframe, tmp_path):
 
 
 def _args(out, **kw):
-    base = dict(airframe=None, interface="direct", integrators="0", heading="no",
+    base = dict(airframe=None, interface="direct", integrators="0", heading="no", model="default",
                 loop_rate=None, out=out, check=False, no_report=False)  # fmt: skip
     return argparse.Namespace(**{**base, **kw})
 
@@ -169,3 +170,14 @@ def test_cli_writes_report_unless_disabled_or_checking(tmp_path):
     (with_report / "direct-0int.md").unlink()
     assert gains_command.run(_args(with_report, check=True)) == 0
     assert not (with_report / "direct-0int.md").exists()
+
+
+def test_model_option_adds_the_papers_direct_designs_named_paper():
+    def names(model):
+        args = argparse.Namespace(interface="all", integrators="all", heading="all", model=model)
+        return [design_name(*d) for d in gains_command.designs(args)]
+
+    paper = names("paper")
+    assert paper == ["direct-0int-paper", "direct-1int-paper", "direct-2int-paper"]
+    assert not set(paper) & set(names("default"))
+    assert sorted(names("all")) == sorted(paper + names("default"))

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
-from quadpilot.design.noise_budget import POSITION_NAMES, closed_loop, noise_budget
+from quadpilot.design.noise_budget import (
+    POSITION_NAMES,
+    closed_loop,
+    gust_budget_by_channel,
+    noise_budget,
+)
 from quadpilot.design.pipeline import design_gains
 from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
@@ -61,6 +66,16 @@ def test_budget_splits_by_source(gains):
     # feeding back the true state cannot do worse against the same gusts
     assert b.gusts_perfect_state_m < b.gusts_m
     assert b.spectral_radius < 1.0
+
+
+def test_gust_channels_add_up_to_the_gust_budget(gains):
+    b = noise_budget(gains)
+    for perfect, total in ((False, b.gusts_m), (True, b.gusts_perfect_state_m)):
+        ch = gust_budget_by_channel(gains, perfect_state=perfect)
+        assert set(ch) == {"u", "v", "w", "P", "Q", "R"}
+        assert np.sqrt(sum(v["rms_m"] ** 2 for v in ch.values())) == pytest.approx(total, rel=1e-6)
+    # the paper's gusts on u and v dominate the horizontal error
+    assert ch["u"]["X_m"] > 10 * ch["Q"]["X_m"]
 
 
 def test_budget_predicts_the_noisy_nonlinear_flight(airframe):

@@ -24,10 +24,11 @@ WORSE_FACTOR = 10.0  # 0/1 integrators vs the double integrator
 TILT_LIMIT_DEG = 5.0
 SPEED_LIMIT_M_S = 0.5
 ESTIMATE_SETTLE_S = 1.0
-# Issue 4 asks for steady rms <= 0.02 m under the paper's noise; we measure
-# 0.033 m (see docs/figures/results.md), so that floor is NOT met.  This bound
-# only checks the loop stays stable and close under noise.
+# Issue 4: steady rms <= 0.02 m under the paper's noise (60 s, settle 5 s).  The
+# direct design keeping the rotor states (pipeline.TUNED) measures 1.46-1.64 cm
+# over seeds 0-4 (was 3.1-3.9 cm); NOISY_STABLE_RMS_M only checks stability.
 NOISY_STABLE_RMS_M = 0.05
+ISSUE_4_RMS_M = 0.02
 MODEL_ERROR_MAX_M = 0.02
 
 
@@ -41,13 +42,19 @@ def spiral():
     return parse_trajectory("spiral")
 
 
+# design -> (interface, design model): ours on each interface, and the paper's own
+# 11-state direct design (``direct-<n>int-paper``).
+DESIGNS = {"direct": ("direct", None), "direct-paper": ("direct", "reduced"),
+           "attitude": ("attitude", None)}  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def flights(airframe, spiral):
     out = {}
-    for itf in ("direct", "attitude"):
+    for name, (itf, model) in DESIGNS.items():
         for n in (0, 1, 2):
-            g = design_gains(airframe, interface=itf, n_integrators=n)
-            out[itf, n] = simulate_closed_loop(g, spiral, duration_s=DURATION_S, airframe=airframe)
+            g = design_gains(airframe, interface=itf, n_integrators=n, model=model)
+            out[name, n] = simulate_closed_loop(g, spiral, duration_s=DURATION_S, airframe=airframe)
     return out
 
 
@@ -55,7 +62,7 @@ def late_max_error(rec):
     return rec.position_error_m[rec.t_s >= LATE_WINDOW_S].max()
 
 
-@pytest.mark.parametrize("interface", ["direct", "attitude"])
+@pytest.mark.parametrize("interface", list(DESIGNS))
 def test_double_integrator_meets_the_paper(flights, interface):
     m = flights[interface, 2].metrics()
     assert m.transient_s is not None and m.transient_s <= TRANSIENT_MAX_S
@@ -64,7 +71,7 @@ def test_double_integrator_meets_the_paper(flights, interface):
     assert m.steady_max_speed_m_s <= SPEED_LIMIT_M_S
 
 
-@pytest.mark.parametrize("interface", ["direct", "attitude"])
+@pytest.mark.parametrize("interface", list(DESIGNS))
 @pytest.mark.parametrize("n", [0, 1])
 def test_fewer_integrators_fail_visibly(flights, interface, n):
     two = late_max_error(flights[interface, 2])
@@ -72,14 +79,17 @@ def test_fewer_integrators_fail_visibly(flights, interface, n):
     assert flights[interface, n].metrics().transient_s is None
 
 
-def test_estimate_converges_below_measurement_error_within_a_second(flights):
+def test_estimate_converges_below_measurement_error_within_a_second(flights, airframe):
     rec = flights["direct", 2]
     k = int(ESTIMATE_SETTLE_S / 0.01)
-    pos_err = np.abs(rec.x_est[k:, :3] - rec.x[k:, S.POS]).max()
-    vel_err = np.abs(rec.x_est[k:, 3:6] - rec.x[k:, S.VEL]).max()
+    names = design_gains(airframe).state_names  # the direct design keeps rotor speeds
+    pos = [names.index(n) for n in ("X", "Y", "Z")]
+    vel = [names.index(n) for n in ("u", "v", "w")]
+    pos_err = np.abs(rec.x_est[k:, pos] - rec.x[k:, S.POS]).max()
+    vel_err = np.abs(rec.x_est[k:, vel] - rec.x[k:, S.VEL]).max()
     assert pos_err < 0.01 and vel_err < 0.1
     # ... and it did start off: after one update half the paper's 1 cm remains
-    assert np.abs(rec.x_est[0, :3] - rec.x[0, S.POS]).min() > 0.002
+    assert np.abs(rec.x_est[0, pos] - rec.x[0, S.POS]).min() > 0.002
 
 
 def test_noisy_flight_rms_and_seeds(airframe, spiral):
@@ -95,6 +105,15 @@ def test_noisy_flight_rms_and_seeds(airframe, spiral):
     rms = runs[0].metrics(settle_s=5.0).steady_rms_error_m
     assert rms == pytest.approx(math.sqrt(np.mean(runs[0].position_error_m[500:] ** 2)))
     assert rms < NOISY_STABLE_RMS_M
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_direct_design_meets_the_issue_4_noise_floor(airframe, spiral, seed):
+    g = design_gains(airframe)
+    rec = simulate_closed_loop(
+        g, spiral, duration_s=60.0, airframe=airframe, noise=NoiseSettings.paper(g, seed)
+    )
+    assert rec.metrics(settle_s=5.0).steady_rms_error_m <= ISSUE_4_RMS_M
 
 
 @pytest.mark.parametrize("mass, inertia", [(0.8, 0.8), (0.8, 1.2), (1.2, 0.8), (1.2, 1.2)])

@@ -26,6 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heading", choices=("no", "yes", "all"), default="all",
                    help="also keep psi as a state and hold heading (default: all; "
                         "heading designs are made with 2 integrators only)")  # fmt: skip
+    p.add_argument("--model", choices=("default", "paper", "all"), default="all",
+                   help="design model: the interface's default (direct keeps the rotor "
+                        "speeds, 15 states; attitude is the paper's 11) or, for direct, "
+                        "also the paper's 11-state model as <design>-paper (default: all; "
+                        "paper designs are made without heading)")  # fmt: skip
     p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
                    help="controller loop rate in Hz (default: 100)")  # fmt: skip
     p.add_argument("--out", type=Path, default=DEFAULT_DIR, metavar="DIR",
@@ -37,16 +42,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write only the gain files, not the Markdown/PNG reports")  # fmt: skip
 
 
-def designs(args) -> list[tuple[str, int, bool]]:
+def designs(args) -> list[tuple[str, int, bool, str]]:
+    """(interface, integrators, heading, model) of every design the options ask for."""
+    from quadpilot.design.pipeline import DESIGN_MODEL
+
     interfaces = ("direct", "attitude") if args.interface == "all" else (args.interface,)
     ints = (0, 1, 2) if args.integrators == "all" else (int(args.integrators),)
     out = []
     for itf in interfaces:
+        default = DESIGN_MODEL[itf]
         for n in ints:
-            if args.heading in ("no", "all"):
-                out.append((itf, n, False))
-            if args.heading in ("yes", "all") and n == 2:
-                out.append((itf, n, True))
+            if args.model in ("default", "all"):
+                if args.heading in ("no", "all"):
+                    out.append((itf, n, False, default))
+                if args.heading in ("yes", "all") and n == 2:
+                    out.append((itf, n, True, default))
+            if args.model in ("paper", "all") and default != "reduced" and args.heading != "yes":
+                out.append((itf, n, False, "reduced"))
     return out
 
 
@@ -69,12 +81,13 @@ def run(args) -> int:
     if not args.check:
         args.out.mkdir(parents=True, exist_ok=True)
     failures = 0
-    for itf, n, heading in designs(args):
-        name = design_name(itf, n, heading)
+    for itf, n, heading, model in designs(args):
+        name = design_name(itf, n, heading, model)
         path = args.out / f"{name}.json"
         gains = design_gains(
-            airframe, interface=itf, n_integrators=n, heading=heading, loop_rate_hz=rate
-        )
+            airframe, interface=itf, n_integrators=n, heading=heading, loop_rate_hz=rate,
+            model=model,
+        )  # fmt: skip
         if not args.check:
             save_gains(gains, path)
             print(f"wrote {path}")

@@ -47,6 +47,11 @@ class NoiseModel:
             "P": math.radians(5.0), "Q": math.radians(5.0), "R": math.radians(2.0),
         }
     )  # fmt: skip
+    # Loop transfer recovery at the plant input: a *fictitious* white noise on each
+    # input (spectral-density std, input units per √s) added to the filter's process
+    # noise only, Q_c = G W Gᵀ + q² B Bᵀ.  Not flown: the simulated gusts and sensor
+    # errors stay ``process_std`` / ``measurement_std``.  0 (default): the plain filter.
+    input_recovery_std: float = 0.0
 
 
 def noise_input_matrix(states: tuple[int, ...]) -> np.ndarray:
@@ -92,6 +97,11 @@ class KalmanDesign:
     poles_discrete: np.ndarray  # eig(Φ - L C), z-plane
 
 
+def Qc_of(A, B, G, W, noise) -> np.ndarray:
+    """Continuous process-noise density the filter is designed for (gusts plus recovery)."""
+    return G @ W @ G.T + noise.input_recovery_std**2 * (B @ B.T)
+
+
 def kalman_design(
     A: np.ndarray,
     B: np.ndarray,
@@ -106,9 +116,12 @@ def kalman_design(
     W = np.diag([noise.process_std[S.STATE_NAMES[k]] ** 2 for k in S.DISTURBANCE_STATES])
     Rd = np.diag([noise.measurement_std[name] ** 2 for name in output_names])
     V = Rd * dt_s
-    Lc, Pc, Ec = lqe(A, G, C, W, V)
+    if noise.input_recovery_std:
+        Lc, Pc, Ec = lqe(A, np.eye(A.shape[0]), C, Qc_of(A, B, G, W, noise), V)
+    else:
+        Lc, Pc, Ec = lqe(A, G, C, W, V)
     Phi, Gamma = zoh(A, B, dt_s)
-    _, Qd = van_loan(A, G @ W @ G.T, dt_s)
+    _, Qd = van_loan(A, Qc_of(A, B, G, W, noise), dt_s)
     P = solve_discrete_are(Phi.T, C.T, Qd, Rd)
     P = 0.5 * (P + P.T)
     Kf = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rd)

@@ -47,6 +47,10 @@ class ServoWeights:
     e_ii_weight: float = 100.0
     input_limits: tuple[float, ...] = (1000.0 * RPM_TO_RAD_S,) * 4
     heading_weight: float = 1.0  # on ψ where the design keeps it
+    rotor_speed_limit_rad_s: float = 1000.0 * RPM_TO_RAD_S  # on η where the design keeps rotors
+    # Bryson input weight from input_limits × this scale; the runtime still saturates at
+    # input_limits.  Below 1 the inputs cost more than the saturation limit alone says.
+    input_weight_scale: float = 1.0
 
     def state_weight(self, state_index: int) -> float:
         if state_index in (S.X, S.Y, S.Z):
@@ -61,6 +65,8 @@ class ServoWeights:
             return self.angle_limit_rad**-2
         if state_index == S.PSI:
             return self.heading_weight
+        if state_index in (S.ETA1, S.ETA2, S.ETA3, S.ETA4):
+            return self.rotor_speed_limit_rad_s**-2
         raise ValueError(f"no servo weight for state {S.STATE_NAMES[state_index]}")
 
 
@@ -97,7 +103,7 @@ def weights(w: ServoWeights, states: tuple[int, ...], n_tracked: int, n_integrat
     q = [w.state_weight(k) for k in states]
     q += [w.e_i_weight] * (n_tracked if n_integrators >= 1 else 0)
     q += [w.e_ii_weight] * (n_tracked if n_integrators == 2 else 0)
-    R = np.diag(np.asarray(w.input_limits, float) ** -2)
+    R = np.diag((w.input_weight_scale * np.asarray(w.input_limits, float)) ** -2)
     return np.diag(q), R
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
 from quadpilot.design.gainfile import Gains
+from quadpilot.design.kalman import van_loan
 from quadpilot.design.lqservo import selection
 from quadpilot.model import state as S
 
@@ -87,9 +88,16 @@ def _position_rms_m(gains: Gains, A, drive) -> float:
     return float(np.sqrt(np.trace(P[np.ix_(rows, rows)])))
 
 
+def gust_covariance(gains: Gains) -> np.ndarray:
+    """Q_d of the gusts alone (G W Gᵀ, Van Loan): the filter's ``kf_Qd`` may also hold a
+    fictitious input noise for loop transfer recovery, which is not flown."""
+    G, W = gains["kf_G"], gains["kf_W"]
+    return van_loan(gains["A"], G @ W @ G.T, gains.dt_s)[1]
+
+
 def noise_budget(gains: Gains) -> NoiseBudget:
     """The stationary rms position error of ``gains`` against its own noise model."""
-    Qd, Rd = gains["kf_Qd"], gains["kf_Rd"]
+    Qd, Rd = gust_covariance(gains), gains["kf_Rd"]
     A, Bw, Bv = closed_loop(gains)
     radius = float(max(abs(np.linalg.eigvals(A))))
     if radius >= 1.0:
@@ -103,3 +111,34 @@ def noise_budget(gains: Gains) -> NoiseBudget:
         gusts_perfect_state_m=_position_rms_m(gains, Ap, Bwp @ Qd @ Bwp.T),
         spectral_radius=radius,
     )
+
+
+def gust_budget_by_channel(
+    gains: Gains, perfect_state: bool = False
+) -> dict[str, dict[str, float]]:
+    """The gust part of the budget split by gust channel (u v w P Q R) and position axis.
+
+    Q_d is linear in the spectral density W, so each channel's Q_d is the
+    Van Loan integral of G W_j Gᵀ with W_j = W restricted to that channel; the
+    stationary variances of independent channels add up to ``gusts_m``² (or to
+    ``gusts_perfect_state_m``² with ``perfect_state``).  Returns, per channel,
+    the 3-D rms and the X / Y / Z rms, in m.
+    """
+    A, Bw, _ = closed_loop(gains, perfect_state=perfect_state)
+    radius = float(max(abs(np.linalg.eigvals(A))))
+    if radius >= 1.0:
+        raise ValueError(f"closed loop unstable (spectral radius {radius:.4f}): no budget")
+    G, W = gains["kf_G"], gains["kf_W"]
+    rows = [gains.state_names.index(n) for n in POSITION_NAMES]
+    out = {}
+    for j, k in enumerate(S.DISTURBANCE_STATES):
+        Wj = np.zeros_like(W)
+        Wj[j, j] = W[j, j]
+        _, Qd = van_loan(gains["A"], G @ Wj @ G.T, gains.dt_s)
+        P = solve_discrete_lyapunov(A, Bw @ Qd @ Bw.T)
+        var = np.clip(np.diag(P[np.ix_(rows, rows)]), 0.0, None)
+        out[S.STATE_NAMES[k]] = {
+            "rms_m": float(np.sqrt(var.sum())),
+            **{f"{ax}_m": float(np.sqrt(v)) for ax, v in zip(POSITION_NAMES, var)},
+        }
+    return out

@@ -26,7 +26,7 @@ import numpy as np
 from quadpilot.design.gainfile import Gains
 from quadpilot.design.linearize import linearize
 from quadpilot.design.lqservo import ServoWeights, augment, lq_servo, selection, zoh
-from quadpilot.design.pipeline import design_name
+from quadpilot.design.pipeline import design_name, model_of
 from quadpilot.design.reduce import (
     RANK_TOLERANCE,
     UNSTABLE_TOLERANCE,
@@ -92,7 +92,7 @@ class DesignAnalysis:
     @property
     def name(self) -> str:
         g = self.gains
-        return design_name(g.interface, g.n_integrators, g.heading)
+        return design_name(g.interface, g.n_integrators, g.heading, model_of(g))
 
 
 def input_scales(gains: Gains) -> list[tuple[float, str]]:
@@ -249,8 +249,12 @@ def _weight_section(g: Gains) -> list[str]:
         ["R", f"{_num(deg(w['yaw_rate_limit_rad_s']))} °/s", _num(w["yaw_rate_limit_rad_s"] ** -2)],
         ["phi theta", f"{_num(deg(w['angle_limit_rad']))} °", _num(w["angle_limit_rad"] ** -2)],
     ]  # fmt: skip
+    scale = w.get("input_weight_scale", 1.0)
     for (f, unit), name, lim in zip(input_scales(g), g.input_names, w["input_limits"]):
-        limits.append([f"input {name}", f"±{_num(lim * f)} {unit}", _num(lim**-2)])
+        text = f"±{_num(lim * f)} {unit}"
+        if scale != 1.0:  # weighted as a tighter limit than the saturation
+            text += f" (weighted as ±{_num(scale * lim * f)} {unit})"
+        limits.append([f"input {name}", text, _num((scale * lim) ** -2)])
     tuned = [["X Y Z", "position", _num(w["position_weight"])]]
     if g.heading:
         tuned.append(["psi", "heading", _num(w["heading_weight"])])
