@@ -97,9 +97,11 @@ class KalmanDesign:
     poles_discrete: np.ndarray  # eig(Φ - L C), z-plane
 
 
-def Qc_of(A, B, G, W, noise) -> np.ndarray:
-    """Continuous process-noise density the filter is designed for (gusts plus recovery)."""
-    return G @ W @ G.T + noise.input_recovery_std**2 * (B @ B.T)
+def process_noise_density(B: np.ndarray, G: np.ndarray, W: np.ndarray,
+                          input_recovery_std: float) -> np.ndarray:  # fmt: skip
+    """The continuous process-noise density the filter is designed for: the gusts
+    G W Gᵀ plus, for loop transfer recovery, q² B Bᵀ."""
+    return G @ W @ G.T + input_recovery_std**2 * (B @ B.T)
 
 
 def kalman_design(
@@ -116,12 +118,13 @@ def kalman_design(
     W = np.diag([noise.process_std[S.STATE_NAMES[k]] ** 2 for k in S.DISTURBANCE_STATES])
     Rd = np.diag([noise.measurement_std[name] ** 2 for name in output_names])
     V = Rd * dt_s
+    Qc = process_noise_density(B, G, W, noise.input_recovery_std)
     if noise.input_recovery_std:
-        Lc, Pc, Ec = lqe(A, np.eye(A.shape[0]), C, Qc_of(A, B, G, W, noise), V)
+        Lc, Pc, Ec = lqe(A, np.eye(A.shape[0]), C, Qc, V)
     else:
         Lc, Pc, Ec = lqe(A, G, C, W, V)
     Phi, Gamma = zoh(A, B, dt_s)
-    _, Qd = van_loan(A, Qc_of(A, B, G, W, noise), dt_s)
+    _, Qd = van_loan(A, Qc, dt_s)
     P = solve_discrete_are(Phi.T, C.T, Qd, Rd)
     P = 0.5 * (P + P.T)
     Kf = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rd)

@@ -11,7 +11,8 @@ simulation, and splits it by source:
 * ``total_m``: gusts and sensor noise, with the Kalman filter;
 * ``gusts_m`` / ``sensors_m``: each source alone;
 * ``gusts_perfect_state_m``: gusts with the true state fed back — what the
-  servo weights alone allow; the rest of ``gusts_m`` is estimation lag.
+  servo weights alone allow; the rest of ``gusts_m`` is estimation lag;
+* ``gust_budget_by_channel``: the gust part per gust channel (u v w P Q R).
 
 Linear and unsaturated, so it is a floor for the nonlinear runs of
 ``quadpilot simulate --noise paper``, not a replacement (the feedthrough D
@@ -82,26 +83,43 @@ def closed_loop(gains: Gains, perfect_state: bool = False):
     return A, Bw, Bv
 
 
-def _position_rms_m(gains: Gains, A, drive) -> float:
+def _position_variances(gains: Gains, A, drive) -> np.ndarray:
+    """Stationary variances of X Y Z (m²) of z ← A z + noise with covariance ``drive``."""
     P = solve_discrete_lyapunov(A, drive)
     rows = [gains.state_names.index(n) for n in POSITION_NAMES]
-    return float(np.sqrt(np.trace(P[np.ix_(rows, rows)])))
+    return np.clip(np.diag(P[np.ix_(rows, rows)]), 0.0, None)
 
 
-def gust_covariance(gains: Gains) -> np.ndarray:
-    """Q_d of the gusts alone (G W Gᵀ, Van Loan): the filter's ``kf_Qd`` may also hold a
-    fictitious input noise for loop transfer recovery, which is not flown."""
-    G, W = gains["kf_G"], gains["kf_W"]
+def _position_rms_m(gains: Gains, A, drive) -> float:
+    return float(np.sqrt(_position_variances(gains, A, drive).sum()))
+
+
+def _stable_loop(gains: Gains, perfect_state: bool = False):
+    """``closed_loop`` and its spectral radius, or ValueError if it has no steady state."""
+    A, Bw, Bv = closed_loop(gains, perfect_state)
+    radius = float(max(abs(np.linalg.eigvals(A))))
+    if radius >= 1.0:
+        raise ValueError(f"closed loop unstable (spectral radius {radius:.4f}): no budget")
+    return A, Bw, Bv, radius
+
+
+def gust_covariance(gains: Gains, channel: str | None = None) -> np.ndarray:
+    """Q_d of the gusts (G W Gᵀ, Van Loan), of all channels or of one (u v w P Q R).
+
+    Not the filter's ``kf_Qd``: that may also hold the fictitious input noise of
+    loop transfer recovery, which is not flown.
+    """
+    G, W = gains["kf_G"], np.array(gains["kf_W"], float)
+    if channel is not None:
+        keep = [S.STATE_NAMES[k] == channel for k in S.DISTURBANCE_STATES]
+        W = np.diag(np.where(keep, np.diag(W), 0.0))
     return van_loan(gains["A"], G @ W @ G.T, gains.dt_s)[1]
 
 
 def noise_budget(gains: Gains) -> NoiseBudget:
     """The stationary rms position error of ``gains`` against its own noise model."""
     Qd, Rd = gust_covariance(gains), gains["kf_Rd"]
-    A, Bw, Bv = closed_loop(gains)
-    radius = float(max(abs(np.linalg.eigvals(A))))
-    if radius >= 1.0:
-        raise ValueError(f"closed loop unstable (spectral radius {radius:.4f}): no budget")
+    A, Bw, Bv, radius = _stable_loop(gains)
     gusts, sensors = Bw @ Qd @ Bw.T, Bv @ Rd @ Bv.T
     Ap, Bwp, _ = closed_loop(gains, perfect_state=True)
     return NoiseBudget(
@@ -118,26 +136,16 @@ def gust_budget_by_channel(
 ) -> dict[str, dict[str, float]]:
     """The gust part of the budget split by gust channel (u v w P Q R) and position axis.
 
-    Q_d is linear in the spectral density W, so each channel's Q_d is the
-    Van Loan integral of G W_j Gᵀ with W_j = W restricted to that channel; the
-    stationary variances of independent channels add up to ``gusts_m``² (or to
-    ``gusts_perfect_state_m``² with ``perfect_state``).  Returns, per channel,
-    the 3-D rms and the X / Y / Z rms, in m.
+    The channels are independent, so their stationary variances add up to
+    ``gusts_m``² (or ``gusts_perfect_state_m``² with ``perfect_state``).  Per
+    channel: the 3-D rms and the X / Y / Z rms, in m.
     """
-    A, Bw, _ = closed_loop(gains, perfect_state=perfect_state)
-    radius = float(max(abs(np.linalg.eigvals(A))))
-    if radius >= 1.0:
-        raise ValueError(f"closed loop unstable (spectral radius {radius:.4f}): no budget")
-    G, W = gains["kf_G"], gains["kf_W"]
-    rows = [gains.state_names.index(n) for n in POSITION_NAMES]
+    A, Bw, _, _ = _stable_loop(gains, perfect_state)
     out = {}
-    for j, k in enumerate(S.DISTURBANCE_STATES):
-        Wj = np.zeros_like(W)
-        Wj[j, j] = W[j, j]
-        _, Qd = van_loan(gains["A"], G @ Wj @ G.T, gains.dt_s)
-        P = solve_discrete_lyapunov(A, Bw @ Qd @ Bw.T)
-        var = np.clip(np.diag(P[np.ix_(rows, rows)]), 0.0, None)
-        out[S.STATE_NAMES[k]] = {
+    for k in S.DISTURBANCE_STATES:
+        name = S.STATE_NAMES[k]
+        var = _position_variances(gains, A, Bw @ gust_covariance(gains, name) @ Bw.T)
+        out[name] = {
             "rms_m": float(np.sqrt(var.sum())),
             **{f"{ax}_m": float(np.sqrt(v)) for ax, v in zip(POSITION_NAMES, var)},
         }
