@@ -11,13 +11,46 @@ forward-Euler recursion the discrete design assumed:
 e_I ← e_I + dt (r - I_r x̂), e_II ← e_II + dt e_I.  Inputs saturate at the
 design limits; while saturated the integrators hold (conditional
 integration), so they cannot wind up.  Starts at zero error states.
+
+The tick's arithmetic is one compiled call (``_servo_step``): in numpy it is
+fifteen small-array operations on the message-in → setpoint-out path, each
+paying its dispatch (``scripts/bench_loop.py``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from quadpilot.design.gainfile import Gains
+
+
+@njit(cache=True)
+def _servo_step(x_dev, reference_dev, rows, K, z, low, high, trim_u, dt_s):
+    """u (absolute) for one tick; advances e_I, e_II in ``z`` = [x̂ - I_rᵀr; e_I; e_II]
+    unless the input saturates.  Returns (u, saturated)."""
+    n, p = x_dev.size, rows.size
+    z[:n] = x_dev
+    for j in range(p):
+        z[rows[j]] -= reference_dev[j]
+    u = np.empty(K.shape[0])
+    saturated = False
+    for i in range(K.shape[0]):
+        du = 0.0
+        for k in range(z.size):
+            du -= K[i, k] * z[k]
+        if du > high[i]:
+            du, saturated = high[i], True
+        elif du < low[i]:
+            du, saturated = low[i], True
+        elif du != du:  # NaN: nothing to integrate on (and BadSetpoint keeps it off the wire)
+            saturated = True
+        u[i] = trim_u[i] + du
+    if not saturated:
+        for j in range(p):
+            z[n + p + j] += dt_s * z[n + j]  # e_II += dt e_I
+            z[n + j] -= dt_s * z[rows[j]]  # e_I += dt (r - I_r x̂)
+    return u, saturated
 
 
 class ServoLaw:
@@ -31,31 +64,28 @@ class ServoLaw:
             [gains["trim_x"][gains.state_indices[gains.state_names.index(n)]]
              for n in gains.tracked_names]
         )  # fmt: skip
-        rows = [gains.state_names.index(n) for n in gains.tracked_names]
-        contiguous = rows == list(range(rows[0], rows[0] + len(rows)))
-        self._tracked_rows = slice(rows[0], rows[0] + len(rows)) if contiguous else rows
+        self._rows = np.array([gains.state_names.index(n) for n in gains.tracked_names])
         n, p, m = len(gains.state_names), len(gains.tracked_names), len(gains.input_names)
-        # z = [x̂ - I_rᵀ r; e_I; e_II] in one vector with one gain [K_x K_I K_II] (zero
-        # for an absent integrator), so the tick does one product; e_i, e_ii are views.
+        # z = [x̂ - I_rᵀ r; e_I; e_II] with one gain [K_x K_I K_II] (zero for an absent
+        # integrator); e_i and e_ii are views into it.
         self._z = np.zeros(n + 2 * p)
-        self._x_t, self.e_i, self.e_ii = self._z[:n], self._z[n : n + p], self._z[n + p :]
+        self.e_i, self.e_ii = self._z[n : n + p], self._z[n + p :]
         self._K = np.hstack([self.Kx, self.KI if self.KI.size else np.zeros((m, p)),
                              self.KII if self.KII.size else np.zeros((m, p))])  # fmt: skip
-        self._dt_s = gains.dt_s
+        self._dt_s = float(gains.dt_s)
         self.saturated = False
+        # Compile (or load from numba's cache) now, not on the first tick of a flight.
+        _servo_step(np.zeros(n), np.zeros(p), self._rows, self._K, np.zeros(n + 2 * p),
+                    self._low, self.limits, self._trim_u, self._dt_s)  # fmt: skip
 
     def reset(self) -> None:
         self._z[:] = 0.0
 
     def command(self, x_dev: np.ndarray, reference_abs: np.ndarray) -> np.ndarray:
         """Input (interface units, absolute) for this tick; advances the integrators."""
-        x_t = self._x_t
-        x_t[:] = x_dev
-        x_t[self._tracked_rows] -= reference_abs - self._trim_tracked
-        du = -(self._K @ self._z)
-        clipped = np.minimum(np.maximum(du, self._low), self.limits)
-        self.saturated = bool((clipped != du).any())
-        if not self.saturated:
-            self.e_ii += self._dt_s * self.e_i
-            self.e_i -= self._dt_s * x_t[self._tracked_rows]  # r - I_r x̂
-        return self._trim_u + clipped
+        u, self.saturated = _servo_step(
+            np.ascontiguousarray(x_dev, dtype=float),  # one compiled signature
+            np.asarray(reference_abs, float) - self._trim_tracked, self._rows, self._K, self._z,
+            self._low, self.limits, self._trim_u, self._dt_s,
+        )  # fmt: skip
+        return u
