@@ -159,6 +159,7 @@ class FlightLoop:
         self.on_tick = on_tick
         self._tracked_rows = [S.STATE_NAMES.index(n) for n in gains.tracked_names]
         self._reduced = list(gains.state_indices)
+        self._outputs = frozenset(gains.output_names)
         self._level_rows = [gains.state_names.index(n) for n in _LEVEL_STATES
                             if n in gains.state_names]  # fmt: skip
         self._buffer: list = []  # measurements since the last tick
@@ -396,7 +397,7 @@ class FlightLoop:
         the sequential ones, and costs a third of them; a repeated output
         (two vision messages in one tick) starts a new update so none is lost.
         """
-        outputs = self.gains.output_names
+        outputs = self._outputs
         batches: list[tuple[dict[str, float], set[str]]] = []
         for m in self._buffer:
             values = {k: v for k, v in m.values.items() if k in outputs}

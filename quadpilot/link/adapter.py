@@ -34,7 +34,7 @@ class SetpointAdapter:
 
     def setpoint(self, u: np.ndarray, heading_rad: float) -> Setpoint:
         """The setpoint for input ``u`` (absolute, our units) at the measured heading."""
-        values = list(map(float, u))
+        values = np.asarray(u, float).tolist()
         if self.interface == "direct":
             return Setpoint("direct", tuple(values))
         values[THRUST] = min(max(values[THRUST] * self.thrust_scale, 0.0), 1.0)
