@@ -66,6 +66,8 @@ def test_report_has_sections_and_provenance(written, gains):
 def test_weight_table_in_human_units(written, gains):
     md = _section(written[2], "Weights")
     assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s (issue 4)
+    assert "| eta1..4 | 1000 RPM |" in md  # its design model keeps the rotor speeds
+    assert "(weighted as ±50 RPM)" in md
     assert "| u v w | 0.5 m/s | 4 |" in md
     assert md.count("±1000 RPM") == 4
     q = np.diag(gains["servo_Q"])

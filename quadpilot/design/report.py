@@ -240,6 +240,12 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return lines + ["| " + " | ".join(r) + " |" for r in rows]
 
 
+MODEL_TEXT = {
+    "reduced": "the paper's 11 states (rotor speeds residualized)",
+    "rotors": "rotor speeds kept (their 5 ms lag in the design)",
+}
+
+
 def _weight_section(g: Gains) -> list[str]:
     w = g.weights
     deg = math.degrees
@@ -249,6 +255,9 @@ def _weight_section(g: Gains) -> list[str]:
         ["R", f"{_num(deg(w['yaw_rate_limit_rad_s']))} °/s", _num(w["yaw_rate_limit_rad_s"] ** -2)],
         ["phi theta", f"{_num(deg(w['angle_limit_rad']))} °", _num(w["angle_limit_rad"] ** -2)],
     ]  # fmt: skip
+    if model_of(g) == "rotors":
+        rpm = w["rotor_speed_limit_rad_s"] / RPM_TO_RAD_S
+        limits.append(["eta1..4", f"{_num(rpm)} RPM", _num(w["rotor_speed_limit_rad_s"] ** -2)])
     scale = w.get("input_weight_scale", 1.0)
     for (f, unit), name, lim in zip(input_scales(g), g.input_names, w["input_limits"]):
         text = f"±{_num(lim * f)} {unit}"
@@ -409,6 +418,9 @@ def markdown(a: DesignAnalysis) -> str:
         f"- integrators: {g.n_integrators}",
         f"- heading held: {HEADING_TEXT[g.heading]}",
         f"- loop rate: {_num(g.loop_rate_hz)} Hz",
+        f"- design model: {MODEL_TEXT[model_of(g)]}",
+        f"- Kalman filter input recovery (LTR, not flown): "
+        f"{_num(g.noise.get('input_recovery_std', 0.0))} input units/√s",
         f"- states: {' '.join(g.state_names)}; tracked: {' '.join(g.tracked_names)}",
         f"- library versions: {versions}",
         "",
