@@ -169,7 +169,6 @@ class FlightLoop:
         self._last_vision_s: float | None = None
         self._state_since_s = 0.0
         self._start_ned_m = np.zeros(3)
-        self._start_ned_list = [0.0, 0.0, 0.0]
         self._ref_extra = np.zeros(len(self._tracked_rows) - 3)
         self._last_tick_wall = time.monotonic()
         self._held_tick = None  # an ATTITUDE past ``until_s``, answered by the next run()
@@ -425,7 +424,6 @@ class FlightLoop:
             x16[S.STATE_NAMES.index(name)] += offset
         self.estimator.reset(x16)
         self._start_ned_m = np.array([self._latest[n] for n in ("X", "Y", "Z")])
-        self._start_ned_list = self._start_ned_m.tolist()
         self.trajectory = self._make_trajectory(self._start_ned_m)
         extra = [self._latest.get(n, 0.0) for n in self.gains.tracked_names[3:]]
         self._ref_extra = np.array(extra, float)  # e.g. hold the heading of tick 0
@@ -454,7 +452,7 @@ class FlightLoop:
         if self.state == TRACKING:
             position = self.estimator.position_ned_m.tolist()  # floats: cheaper than ufuncs
             if not all(abs(p - s) <= cfg.box_half_m  # False for a NaN estimate too
-                       for p, s in zip(position, self._start_ned_list)):  # fmt: skip
+                       for p, s in zip(position, self._start_ned_m.tolist())):  # fmt: skip
                 offset_m = float(np.abs(self.estimator.position_ned_m - self._start_ned_m).max())
                 self._land(f"estimate {offset_m:.2f} m from the start, "
                            f"outside the ±{cfg.box_half_m:g} m box")  # fmt: skip
