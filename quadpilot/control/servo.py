@@ -55,8 +55,7 @@ def _servo_step(x_dev, reference_dev, rows, K, z, low, high, trim_u, dt_s):
 
 class ServoLaw:
     def __init__(self, gains: Gains):
-        self.gains = gains
-        self.Kx, self.KI, self.KII = gains["Kx"], gains["KI"], gains["KII"]
+        self.Kx = gains["Kx"]  # also the level hold's attitude feedback (loop)
         self.limits = gains["input_limits"]
         self._low = -self.limits
         self._trim_u = gains["trim_u"]
@@ -70,8 +69,9 @@ class ServoLaw:
         # integrator); e_i and e_ii are views into it.
         self._z = np.zeros(n + 2 * p)
         self.e_i, self.e_ii = self._z[n : n + p], self._z[n + p :]
-        self._K = np.hstack([self.Kx, self.KI if self.KI.size else np.zeros((m, p)),
-                             self.KII if self.KII.size else np.zeros((m, p))])  # fmt: skip
+        KI, KII = gains["KI"], gains["KII"]
+        self._K = np.hstack([self.Kx, KI if KI.size else np.zeros((m, p)),
+                             KII if KII.size else np.zeros((m, p))])  # fmt: skip
         self._dt_s = float(gains.dt_s)
         self.saturated = False
         # Compile (or load from numba's cache) now, not on the first tick of a flight.

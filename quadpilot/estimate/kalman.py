@@ -60,7 +60,7 @@ class StateEstimator:
         self._u_held = np.zeros(m)
         self._row_cache: dict[tuple[str, ...], tuple] = {}
         self._eye = np.eye(n)
-        self._prepared: dict[tuple[str, ...], tuple] = {}  # (K, c, ŷ) for the current x⁻, P
+        self._prepared: dict[tuple[str, ...], tuple] = {}  # _prepare's, for the current x⁻, P
         self._pending = None  # (K, H, R) of an update whose covariance step is due
         self._expected: tuple[str, ...] | None = None  # the last update's outputs
         self.rejected = 0
@@ -107,17 +107,16 @@ class StateEstimator:
         key = tuple(values)
         z = np.fromiter(values.values(), float, len(key))
         self._finish_update()  # a second update in one tick starts from the first's P
-        K, c, y_pred = self._prepare(key)
+        K, c, y_pred, H, R = self._prepare(key)
         if "psi" in values:  # heading innovation taken on the circle
             i = key.index("psi")
             z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
         self.kf.x = c + K @ z
-        H, _, _, R = self._rows(key)
         self._pending = (K, H, R)
         self._expected = key
 
     def _prepare(self, names: tuple[str, ...]) -> tuple:
-        """(K, c, ŷ) for these outputs at the current x⁻ and P, computed once per tick.
+        """(K, c, ŷ, H, R) for these outputs at the current x⁻ and P, once per tick.
 
         ŷ = H x⁻ + trim + D u_held is the predicted absolute output, K the
         Kalman gain, and c = x⁻ − K ŷ, so that x⁺ = x⁻ + K (z − ŷ) = c + K z.
@@ -128,7 +127,7 @@ class StateEstimator:
             PHT = self.kf.P @ H.T
             K = PHT @ np.linalg.inv(H @ PHT + R)
             y_pred = H @ self.kf.x + trim_y + D @ self._u_held
-            prepared = (K, self.kf.x - K @ y_pred, y_pred)
+            prepared = (K, self.kf.x - K @ y_pred, y_pred, H, R)
             self._prepared[names] = prepared
         return prepared
 
