@@ -119,10 +119,7 @@ def kalman_design(
     Rd = np.diag([noise.measurement_std[name] ** 2 for name in output_names])
     V = Rd * dt_s
     Qc = process_noise_density(B, G, W, noise.input_recovery_std)
-    if noise.input_recovery_std:
-        Lc, Pc, Ec = lqe(A, np.eye(A.shape[0]), C, Qc, V)
-    else:
-        Lc, Pc, Ec = lqe(A, G, C, W, V)
+    Lc, Pc, Ec = lqe(A, np.eye(A.shape[0]), C, Qc, V)
     Phi, Gamma = zoh(A, B, dt_s)
     _, Qd = van_loan(A, Qc, dt_s)
     P = solve_discrete_are(Phi.T, C.T, Qd, Rd)
