@@ -87,11 +87,14 @@ def model_of(gains: Gains) -> str:
     return "rotors" if S.ETA1 in gains.state_indices else "reduced"
 
 
+# Name suffix of a design on a model that is not its interface's default.
+MODEL_SUFFIX = {"reduced": "-paper", "rotors": "-rotors"}
+
+
 def design_name(interface: str, n_integrators: int, heading: bool, model: str | None = None) -> str:
     name = f"{interface}-{n_integrators}int" + ("-heading" if heading else "")
-    return name + (
-        "-paper" if (model or DESIGN_MODEL[interface]) != DESIGN_MODEL[interface] else ""
-    )
+    model = model or DESIGN_MODEL[interface]
+    return name + ("" if model == DESIGN_MODEL[interface] else MODEL_SUFFIX[model])
 
 
 def design_gains(
