@@ -183,3 +183,6 @@ def test_model_option_adds_the_papers_direct_designs_named_paper():
     assert paper == ["direct-0int-paper", "direct-1int-paper", "direct-2int-paper"]
     assert not set(paper) & set(names("default"))
     assert sorted(names("all")) == sorted(paper + names("default"))
+    # a suffix names the model that is not the interface's default
+    assert design_name("attitude", 2, False, "rotors") == "attitude-2int-rotors"
+    assert design_name("attitude", 2, False, "reduced") == "attitude-2int"
