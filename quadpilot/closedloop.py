@@ -17,8 +17,8 @@ import math
 import numpy as np
 
 from quadpilot.control.servo import ServoLaw
-from quadpilot.design.gainfile import Gains
 from quadpilot.estimate.kalman import StateEstimator
+from quadpilot.gainfile import Gains
 from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
@@ -43,7 +43,11 @@ class NoiseSettings:
 
     @classmethod
     def paper(cls, gains: Gains, seed: int = 0) -> NoiseSettings:
-        return cls(dict(gains.noise["measurement_std"]), dict(gains.noise["process_std"]), seed)
+        return cls(
+            dict(gains.provenance.noise["measurement_std"]),
+            dict(gains.provenance.noise["process_std"]),
+            seed,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +108,7 @@ def simulate_closed_loop(
     dt = gains.dt_s
     n_ticks = int(round(duration_s / dt))
     rng = np.random.default_rng(noise.seed if noise else 0)
-    x = gains["trim_x"].copy()
+    x = gains.trim_x.copy()
     est = StateEstimator(gains, initial_std=initial_error)
     x0_est = x.copy()
     for name, err in initial_error.items():
@@ -125,17 +129,17 @@ def simulate_closed_loop(
         ref = np.zeros(len(tracked_rows))
         ref[:3] = trajectory.position_ned_m(t)
         if len(tracked_rows) > 3:
-            ref[3:] = gains["trim_x"][tracked_rows[3:]]
+            ref[3:] = gains.trim_x[tracked_rows[3:]]
         u = servo.command(est.x_dev, ref)
         ts.append(t)
         xs.append(x.copy())
         refs.append(ref[:3])
-        ests.append(est.x_dev + gains["trim_x"][list(gains.state_indices)])
+        ests.append(est.x_dev + gains.trim_x[list(gains.state_indices)])
         us.append(u)
         d = None if gust_std is None else rng.normal(0.0, gust_std)
         x = plant.advance(gains.interface, x, u, dt, physics_dt_s, disturbance=d)
         est.predict(u)
     return FlightRecord(
         t_s=np.array(ts), x=np.array(xs), p_ref_ned_m=np.array(refs), x_est=np.array(ests),
-        u=np.array(us), input_limits=gains["input_limits"], trim_u=gains["trim_u"],
+        u=np.array(us), input_limits=gains.servo.input_limits, trim_u=gains.trim_u,
     )  # fmt: skip

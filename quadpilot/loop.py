@@ -48,9 +48,9 @@ import numpy as np
 
 from quadpilot.closedloop import PAPER_INITIAL_ERROR
 from quadpilot.control.servo import ServoLaw
-from quadpilot.design.gainfile import Gains
 from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
 from quadpilot.flightlog import MEASURED, TRACKING, FlightData, FlightLogWriter, columns_for
+from quadpilot.gainfile import Gains
 from quadpilot.link.adapter import SetpointAdapter
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.measurements import POSITION, VELOCITY, MeasurementDecoder, Rejected
@@ -176,8 +176,8 @@ class FlightLoop:
         self.rows: list[list] = []
         meta = {
             "interface": gains.interface, "input_names": list(gains.input_names),
-            "trim_u": [float(v) for v in gains["trim_u"]],
-            "input_limits": [float(v) for v in gains["input_limits"]],
+            "trim_u": [float(v) for v in gains.trim_u],
+            "input_limits": [float(v) for v in gains.servo.input_limits],
             "dt_s": gains.dt_s, "n_integrators": gains.n_integrators,
         }  # fmt: skip
         self._csv = FlightLogWriter(csv_path, meta, self._names) if csv_path else None
@@ -231,7 +231,7 @@ class FlightLoop:
         hover = self.link.read_param(param)
         if hover is None or not 0.0 < hover < 1.0:
             raise LoopError(f"vehicle hover thrust {param} = {hover}: need a value in (0, 1)")
-        return thrust_scale(hover, float(self.gains["trim_u"][3]))
+        return thrust_scale(hover, float(self.gains.trim_u[3]))
 
     def _prestream(self, duration_s: float) -> None:
         """Answer each ATTITUDE with a level hover setpoint for ``duration_s`` of vehicle time.
@@ -239,7 +239,7 @@ class FlightLoop:
         The ATTITUDE that ends it stays unanswered, so a lockstep vehicle
         waits while the mode switch is asked for.
         """
-        link, hover_u = self.link, self.gains["trim_u"]
+        link, hover_u = self.link, self.gains.trim_u
         deadline = time.monotonic() + duration_s + self.config.start_timeout_s
         first_s = None
         link.request_message("ATTITUDE")  # a first tick to answer (a lockstep clock waits)
@@ -417,7 +417,7 @@ class FlightLoop:
                 "is the vision source streaming?"
             )
         self._t0_s = att.time_s
-        x16 = self.gains["trim_x"].copy()
+        x16 = self.gains.trim_x.copy()
         for name, value in self._latest.items():
             x16[S.STATE_NAMES.index(name)] = value
         for name, offset in self.config.initial_offset.items():
@@ -480,12 +480,12 @@ class FlightLoop:
         if self.state == VISION_HOLD:
             return self._level_hold()
         if self.state == LANDING:  # answer the tick; the vehicle ignores it outside its
-            return self.gains["trim_u"].copy()  # setpoint mode (and lockstep moves on)
+            return self.gains.trim_u.copy()  # setpoint mode (and lockstep moves on)
         return None
 
     def _level_hold(self) -> np.ndarray:
         """Level at hover thrust: trim input, plus (direct) the design's attitude feedback."""
-        u = self.gains["trim_u"].copy()
+        u = self.gains.trim_u.copy()
         if self.interface == "direct":
             rows = self._level_rows
             du = -self.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
@@ -495,7 +495,7 @@ class FlightLoop:
     # -- 7. log -------------------------------------------------------------------
 
     def _log_row(self, ref, u, tick_us: float) -> None:
-        est = self.estimator.x_dev + self.gains["trim_x"][self._reduced]
+        est = self.estimator.x_dev + self.gains.trim_x[self._reduced]
         sp = [None] * 4 if u is None else [float(v) for v in u]
         row = [
             self._t_s, *(float(v) for v in ref[:3]), *(float(v) for v in est),

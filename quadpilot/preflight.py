@@ -95,7 +95,7 @@ def run_preflight(
         checks.append(_thrust_semantics(params))
     checks.append(_timeout(profile, params, config, gains.dt_s))
     if profile.hover_param is not None:
-        checks.append(_hover(profile, params, float(gains["trim_u"][3])))
+        checks.append(_hover(profile, params, float(gains.trim_u[3])))
     checks += _vision_settings(profile, params)
     if profile.needs_origin:
         checks.append(_position(link))

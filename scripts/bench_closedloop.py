@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     cases = {}
     for interface in ("direct", "attitude"):
         gains = design_gains(airframe, interface=interface, n_integrators=2)
-        trajectory = parse_trajectory("spiral", start_ned_m=gains["trim_x"][S.POS])
+        trajectory = parse_trajectory("spiral", start_ned_m=gains.trim_x[S.POS])
         for noise_name in ("none", "paper"):
             noise = NoiseSettings.paper(gains, NOISE_SEED) if noise_name == "paper" else None
             cases[f"{interface} 2-int, noise {noise_name}"] = (gains, trajectory, noise)

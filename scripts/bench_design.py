@@ -20,8 +20,8 @@ from pathlib import Path
 from benchjson import write_report
 
 from quadpilot.commands.gains import designs
-from quadpilot.design.gainfile import save_gains
 from quadpilot.design.pipeline import design_gains, design_name
+from quadpilot.gainfile import save_gains
 from quadpilot.model.airframe import load_airframe
 
 

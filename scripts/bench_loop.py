@@ -53,7 +53,7 @@ WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion wai
 
 
 def _gains():
-    from quadpilot.design.gainfile import load_gains
+    from quadpilot.gainfile import load_gains
     from quadpilot.model.airframe import load_airframe
 
     return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
@@ -68,7 +68,7 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
     limit_blas_threads(threads or os.cpu_count())
     g = _gains()
     est, servo = StateEstimator(g), ServoLaw(g)
-    est.reset(g["trim_x"])
+    est.reset(g.trim_x)
     rng = np.random.default_rng(SEED)
     ref = np.zeros(len(g.tracked_names))
     times = []
@@ -116,7 +116,7 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
     link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL, busy_poll=busy_poll)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
-    hover = Setpoint("direct", tuple(g["trim_u"]))
+    hover = Setpoint("direct", tuple(g.trim_u))
     loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
                       LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
     period_ms, loop_k0 = 1000.0 / rate_hz, None

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from benchjson import write_report
 
-from quadpilot.design.gainfile import GainFileError, load_gains
 from quadpilot.design.noise_budget import gust_budget_by_channel, noise_budget
+from quadpilot.gainfile import GainFileError, load_gains
 
 CM_PER_M = 100.0
 

@@ -44,7 +44,7 @@ TRAJECTORY = "spiral"
 
 
 def fly(gains, airframe, duration_s, noise=None) -> FlightRecord:
-    trajectory = parse_trajectory(TRAJECTORY, start_ned_m=gains["trim_x"][S.POS])
+    trajectory = parse_trajectory(TRAJECTORY, start_ned_m=gains.trim_x[S.POS])
     return simulate_closed_loop(
         gains, trajectory, duration_s=duration_s, airframe=airframe, noise=noise
     )

@@ -8,7 +8,6 @@ import pytest
 from control import lqr
 from scipy.linalg import solve_continuous_are
 
-from quadpilot.design.gainfile import GainFileError, GainFileMismatch, load_gains, save_gains
 from quadpilot.design.kalman import van_loan
 from quadpilot.design.linearize import jacobians, linearize
 from quadpilot.design.lqservo import ServoWeights, augment, lq_servo, zoh
@@ -23,6 +22,7 @@ from quadpilot.design.reduce import (
     reduce_paper,
     residualize,
 )
+from quadpilot.gainfile import GainFileError, GainFileMismatch, load_gains, save_gains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.plant import Plant
@@ -134,17 +134,17 @@ def test_servo_riccati_residual(models, n_int):
 
 def test_kalman_riccati_residuals(airframe):
     g = design_gains(airframe)
-    A, C = g["A"], g["C"]
-    GWG = g["kf_G"] @ g["kf_W"] @ g["kf_G"].T
-    P = g["kf_P_prior"]
-    Phi, Rd, Qd = g["Phi"], g["kf_Rd"], g["kf_Qd"]
+    A, C = g.model.A, g.model.C
+    GWG = g.kalman.G @ g.kalman.W @ g.kalman.G.T
+    P = g.kalman.P_prior
+    Phi, Rd, Qd = g.model.Phi, g.kalman.Rd, g.kalman.Qd
     dare = Phi @ P @ Phi.T - Phi @ P @ C.T @ np.linalg.inv(C @ P @ C.T + Rd) @ C @ P @ Phi.T + Qd
     assert np.abs(dare - P).max() <= RICCATI_RTOL * np.abs(P).max()
-    Pc = solve_continuous_are(A.T, C.T, GWG, g["kf_V"])
-    care = A @ Pc + Pc @ A.T - Pc @ C.T @ np.linalg.solve(g["kf_V"], C @ Pc) + GWG
+    Pc = solve_continuous_are(A.T, C.T, GWG, g.kalman.V)
+    care = A @ Pc + Pc @ A.T - Pc @ C.T @ np.linalg.solve(g.kalman.V, C @ Pc) + GWG
     assert np.abs(care).max() <= 1e-7 * np.abs(Pc).max()
-    assert np.all(np.abs(np.array(g.poles["observer_discrete"])) < 1)
-    assert np.allclose(g["kf_L_predictor"], Phi @ g["kf_K"])
+    assert np.all(np.abs(np.array(g.provenance.poles["observer_discrete"])) < 1)
+    assert np.allclose(g.kalman.L_predictor, Phi @ g.kalman.K)
 
 
 def test_van_loan_scalar_closed_form():
@@ -156,7 +156,7 @@ def test_van_loan_scalar_closed_form():
 
 def _tracking_error(g, t_end=200.0, v=0.1, a=0.0):
     """Final X error of the discrete servo on the linear model, r = v t + a t²/2."""
-    Phi, Gam = zoh(g["A"], g["B"], g.dt_s)
+    Phi, Gam = zoh(g.model.A, g.model.B, g.dt_s)
     x = np.zeros(len(g.state_names))  # X Y Z lead every design model
     ei, eii = np.zeros(3), np.zeros(3)
     for k in range(int(t_end / g.dt_s)):
@@ -164,11 +164,11 @@ def _tracking_error(g, t_end=200.0, v=0.1, a=0.0):
         r = np.array([v * t + 0.5 * a * t * t, 0, 0])
         xt = x.copy()
         xt[:3] -= r
-        u = -g["Kx"] @ xt
+        u = -g.servo.Kx @ xt
         if g.n_integrators >= 1:
-            u -= g["KI"] @ ei
+            u -= g.servo.KI @ ei
         if g.n_integrators == 2:
-            u -= g["KII"] @ eii
+            u -= g.servo.KII @ eii
         eii = eii + g.dt_s * ei
         ei = ei + g.dt_s * (r - x[:3])
         x = Phi @ x + Gam @ u
@@ -192,8 +192,9 @@ def test_regeneration_is_deterministic_and_round_trips(airframe, tmp_path):
     assert a.to_json() == b.to_json()
     save_gains(a, tmp_path / "g.json")
     c = load_gains(tmp_path / "g.json", airframe_hash=airframe.content_hash())
-    for k, v in a.matrices.items():
-        np.testing.assert_array_equal(c[k], v)
+    read = c.matrices()
+    for k, v in a.matrices().items():
+        np.testing.assert_array_equal(read[k], v)
 
 
 @pytest.mark.parametrize(
@@ -223,7 +224,8 @@ def test_gain_file_for_another_airframe_is_refused_unless_forced(airframe, tmp_p
     other = airframe.scaled(mass=1.1).content_hash()
     with pytest.raises(GainFileMismatch, match="--force"):
         load_gains(path, airframe_hash=other)
-    assert load_gains(path, airframe_hash=other, force=True).airframe_name == airframe.name
+    forced = load_gains(path, airframe_hash=other, force=True)
+    assert forced.provenance.airframe_name == airframe.name
 
 
 def test_not_json_is_rejected(tmp_path):

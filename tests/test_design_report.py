@@ -56,8 +56,8 @@ def test_report_has_sections_and_provenance(written, gains):
     out, paths, md = written
     for title in ("Weights", "Poles", "Controllability and observability", "Linear closed-loop"):
         assert f"\n## {title}" in md
-    assert f"{gains.airframe_name} (sha256 {gains.airframe_hash[:12]})" in md
-    for lib, version in gains.versions.items():
+    assert f"{gains.provenance.airframe_name} (sha256 {gains.airframe_hash[:12]})" in md
+    for lib, version in gains.provenance.versions.items():
         assert f"{lib} {version}" in md
     assert "- loop rate: 100 Hz" in md
     assert [p.name for p in paths] == [f"{DESIGN}.md", f"{DESIGN}-poles.png", f"{DESIGN}-steps.png"]
@@ -70,7 +70,7 @@ def test_weight_table_in_human_units(written, gains):
     assert "(weighted as ±50 RPM)" in md
     assert "| u v w | 0.5 m/s | 4 |" in md
     assert md.count("±1000 RPM") == 4
-    q = np.diag(gains["servo_Q"])
+    q = np.diag(gains.servo.Q)
     assert f"| e_II[Z] | {q[-1]:.4g} |" in md
 
 
@@ -94,7 +94,7 @@ def test_unstable_open_loop_poles_listed(written, gains):
         (float(re_), float(im))
         for re_, im in re.findall(r"(-?[\d.]+(?:e[-+]\d+)?) ± ([\d.]+(?:e[-+]\d+)?)j", line)
     ]
-    truth = [z for z in gains.poles["open_loop_full"] if z.real > 0 and z.imag > 0]
+    truth = [z for z in gains.provenance.poles["open_loop_full"] if z.real > 0 and z.imag > 0]
     assert len(truth) > 0 and len(listed) == len(truth)
     for z in truth:
         assert any(
@@ -150,7 +150,9 @@ def test_report_is_deterministic(written, gains, airframe, tmp_path):
 
 
 def test_mismatched_airframe_refused(gains, airframe, tmp_path):
-    other = dataclasses.replace(gains, airframe_hash="0" * 64)
+    other = dataclasses.replace(
+        gains, provenance=dataclasses.replace(gains.provenance, airframe_hash="0" * 64)
+    )
     with pytest.raises(ValueError, match="made for airframe"):
         write_report(other, airframe, tmp_path)
     assert list(tmp_path.iterdir()) == []

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from quadpilot.design.gainfile import load_gains
 from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
+from quadpilot.gainfile import load_gains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 
@@ -29,7 +29,7 @@ def gains(request):
 def _reference(gains, est):
     """A plain filterpy filter with the estimator's model and starting point."""
     kf = KalmanFilter(dim_x=len(gains.state_names), dim_z=len(gains.output_names), dim_u=4)
-    kf.F, kf.B, kf.Q = gains["Phi"].copy(), gains["Gamma"].copy(), gains["kf_Qd"].copy()
+    kf.F, kf.B, kf.Q = gains.model.Phi.copy(), gains.model.Gamma.copy(), gains.kalman.Qd.copy()
     kf.x, kf.P = est.kf.x.copy(), est.kf.P.copy()
     return kf
 
@@ -39,15 +39,15 @@ def _absolute(gains, names, x_dev, rng):
     out = {}
     for name in names:
         i = gains.state_names.index(name)
-        out[name] = float(x_dev[i] + gains["trim_x"][S.STATE_NAMES.index(name)])
+        out[name] = float(x_dev[i] + gains.trim_x[S.STATE_NAMES.index(name)])
         out[name] += rng.normal(0.0, 1e-2)
     return out
 
 
 def _filterpy_update(gains, kf, values, u_held):
     rows = [gains.output_names.index(k) for k in values]
-    H, D, R = gains["C"][rows], gains["D"][rows], gains["kf_Rd"][np.ix_(rows, rows)]
-    trim_y = np.array([gains["trim_x"][S.STATE_NAMES.index(k)] for k in values])
+    H, D, R = gains.model.C[rows], gains.model.D[rows], gains.kalman.Rd[np.ix_(rows, rows)]
+    trim_y = np.array([gains.trim_x[S.STATE_NAMES.index(k)] for k in values])
     kf.update(np.array(list(values.values())) - trim_y - D @ u_held, R=R, H=H)
 
 
@@ -56,7 +56,7 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
     repeats the last tick's uses the update ``predict`` prepared, others build theirs."""
     rng = np.random.default_rng(SEED)
     est = StateEstimator(gains, initial_std={"X": 0.01, "u": 0.1, "P": 0.02})
-    x16 = gains["trim_x"].copy()
+    x16 = gains.trim_x.copy()
     x16[S.STATE_NAMES.index("X")] += 0.05
     est.reset(x16)
     kf = _reference(gains, est)
@@ -74,9 +74,9 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
                 est.update(values)
                 _filterpy_update(gains, kf, values, u_held)
                 np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
-        u = gains["trim_u"] + rng.normal(0.0, 0.01, 4) * gains["input_limits"]
+        u = gains.trim_u + rng.normal(0.0, 0.01, 4) * gains.servo.input_limits
         est.predict(u)
-        u_held = u - gains["trim_u"]
+        u_held = u - gains.trim_u
         kf.predict(u=u_held)
         np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
         np.testing.assert_allclose(est.kf.P, kf.P, rtol=1e-9, atol=TOL)
@@ -94,12 +94,12 @@ def test_bad_measurements_are_rejected_counted_and_change_nothing(gains, values,
     vision = _absolute(gains, VISION, np.zeros(len(gains.state_names)), np.random.default_rng(SEED))
     clean, faulted = StateEstimator(gains), StateEstimator(gains)
     for est in (clean, faulted):
-        est.reset(gains["trim_x"])
+        est.reset(gains.trim_x)
         est.update(vision)
     with pytest.raises(MeasurementRejected, match=why):
         faulted.update(values)
     assert (faulted.rejected, clean.rejected) == (1, 0)
     for est in (clean, faulted):
-        est.predict(gains["trim_u"])
+        est.predict(gains.trim_u)
     np.testing.assert_array_equal(faulted.x_dev, clean.x_dev)
     np.testing.assert_array_equal(faulted.kf.P, clean.kf.P)

@@ -13,7 +13,7 @@ import pytest
 
 from quadpilot.closedloop import PAPER_INITIAL_ERROR, simulate_closed_loop
 from quadpilot.commands.fly import flight_exit_code
-from quadpilot.design.gainfile import load_gains
+from quadpilot.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
 from quadpilot.loop import ATTITUDE_LOST, DONE, LANDING, VISION_HOLD, FlightLoop, LoopConfig

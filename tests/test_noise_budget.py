@@ -44,7 +44,7 @@ def test_budget_is_the_covariance_of_the_tick_recursion(gains):
     """Run z ← A z + B_w w + B_v v with the gain file's Q_d and R_d, compare the rms."""
     A, Bw, Bv = closed_loop(gains)
     rng = np.random.default_rng(0)
-    Lw, Lv = psd_sqrt(gains["kf_Qd"]), psd_sqrt(gains["kf_Rd"])
+    Lw, Lv = psd_sqrt(gains.kalman.Qd), psd_sqrt(gains.kalman.Rd)
     rows = [gains.state_names.index(n) for n in POSITION_NAMES]
     z = np.zeros(A.shape[0])
     sq = 0.0
@@ -92,6 +92,6 @@ def test_budget_predicts_the_noisy_nonlinear_flight(airframe):
 
 def test_unstable_loop_has_no_budget(airframe):
     g = design_gains(airframe)
-    bad = dict(g.matrices, Kx=-g["Kx"])
+    flipped = dataclasses.replace(g.servo, Kx=-g.servo.Kx)
     with pytest.raises(ValueError, match="unstable"):
-        noise_budget(dataclasses.replace(g, matrices=bad))
+        noise_budget(dataclasses.replace(g, servo=flipped))

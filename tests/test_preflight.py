@@ -5,7 +5,7 @@ is made to fail by one wrong setting, with the exact fix in its row."""
 import pytest
 
 from quadpilot.cli import main
-from quadpilot.design.gainfile import load_gains
+from quadpilot.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
 from quadpilot.model.airframe import load_airframe

@@ -12,7 +12,7 @@ import pytest
 from quadpilot.cli import UserError
 from quadpilot.closedloop import PAPER_INITIAL_ERROR
 from quadpilot.commands.fly import fly
-from quadpilot.design.gainfile import load_gains
+from quadpilot.gainfile import load_gains
 from quadpilot.link.adapter import SetpointAdapter
 from quadpilot.link.connection import CommandFailed, VehicleLink
 from quadpilot.link.profiles import ARDUPILOT, PX4, SITL, px4_custom_mode, thrust_scale
@@ -146,9 +146,9 @@ def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airf
 
 
 def test_thrust_maps_our_hover_onto_the_vehicles_and_clips(gains):
-    model_hover = float(gains["trim_u"][3])
+    model_hover = float(gains.trim_u[3])
     adapter = SetpointAdapter(PX4, "attitude", thrust_scale(0.35, model_hover))
-    sp = adapter.setpoint(gains["trim_u"], 0.0)
+    sp = adapter.setpoint(gains.trim_u, 0.0)
     assert sp.values[3] == pytest.approx(0.35)
     assert adapter.setpoint([0, 0, 0, 1.0], 0.0).values[3] == 1.0  # clipped, never > 1
     assert thrust_scale(None, model_hover) == 1.0

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from quadpilot.control.servo import ServoLaw
-from quadpilot.design.gainfile import load_gains
+from quadpilot.gainfile import load_gains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 
@@ -23,10 +23,10 @@ def test_command_follows_the_formula_through_saturation(gains):
     servo = ServoLaw(gains)
     names, tracked = gains.state_names, gains.tracked_names
     rows = [names.index(n) for n in tracked]
-    trim_r = np.array([gains["trim_x"][S.STATE_NAMES.index(n)] for n in tracked])
-    Kx, lim = gains["Kx"], gains["input_limits"]
-    KI = gains["KI"] if gains["KI"].size else np.zeros((4, len(tracked)))
-    KII = gains["KII"] if gains["KII"].size else np.zeros((4, len(tracked)))
+    trim_r = np.array([gains.trim_x[S.STATE_NAMES.index(n)] for n in tracked])
+    Kx, lim = gains.servo.Kx, gains.servo.input_limits
+    KI = gains.servo.KI if gains.servo.KI.size else np.zeros((4, len(tracked)))
+    KII = gains.servo.KII if gains.servo.KII.size else np.zeros((4, len(tracked)))
     e_i, e_ii = np.zeros(len(tracked)), np.zeros(len(tracked))
     saturated_ticks = 0
     for k in range(TICKS):
@@ -37,7 +37,7 @@ def test_command_follows_the_formula_through_saturation(gains):
         du = -Kx @ x_t - KI @ e_i - KII @ e_ii
         clipped = np.clip(du, -lim, lim)
         u = servo.command(x, r)
-        np.testing.assert_allclose(u, gains["trim_u"] + clipped, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(u, gains.trim_u + clipped, rtol=1e-12, atol=1e-12)
         assert servo.saturated == bool((clipped != du).any())
         if servo.saturated:
             saturated_ticks += 1
@@ -51,7 +51,7 @@ def test_command_follows_the_formula_through_saturation(gains):
 
 def test_a_nan_state_holds_the_integrators(gains):
     servo = ServoLaw(gains)
-    hover_r = np.array([gains["trim_x"][S.STATE_NAMES.index(n)] for n in gains.tracked_names])
+    hover_r = np.array([gains.trim_x[S.STATE_NAMES.index(n)] for n in gains.tracked_names])
     servo.command(np.full(len(gains.state_names), 1e-4), hover_r)  # integrators move off 0
     before = servo.e_i.copy(), servo.e_ii.copy()
     x = np.zeros(len(gains.state_names))

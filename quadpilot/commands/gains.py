@@ -66,9 +66,9 @@ def run(args) -> int:
     import numpy as np
 
     from quadpilot.cli import UserError
-    from quadpilot.design.gainfile import GainFileError, load_gains, save_gains
     from quadpilot.design.pipeline import DEFAULT_LOOP_RATE_HZ, design_gains, design_name
     from quadpilot.design.report import write_report
+    from quadpilot.gainfile import GainFileError, load_gains, save_gains
     from quadpilot.model.airframe import AirframeError, load_airframe
 
     rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
@@ -102,8 +102,8 @@ def run(args) -> int:
             failures += 1
             continue
         bad = [
-            k for k, v in gains.matrices.items()
-            if not np.allclose(old.matrices[k], v, rtol=CHECK_RTOL, atol=CHECK_ATOL)
+            k for k, v in gains.matrices().items()
+            if not np.allclose(old.matrices()[k], v, rtol=CHECK_RTOL, atol=CHECK_ATOL)
         ]  # fmt: skip
         if bad or old.loop_rate_hz != gains.loop_rate_hz:
             print(

@@ -48,8 +48,8 @@ def check(link, gains, *, vehicle, window_s, config=None) -> bool:
 def _load_gains(path, airframe_path):
     """The gain file (checked against the airframe), or the attitude 2-integrator design."""
     from quadpilot.cli import UserError
-    from quadpilot.design.gainfile import GainFileError, load_gains
     from quadpilot.design.pipeline import design_gains
+    from quadpilot.gainfile import GainFileError, load_gains
     from quadpilot.model.airframe import AirframeError, load_airframe
 
     try:

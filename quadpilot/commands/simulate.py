@@ -76,8 +76,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def load_design(args):
     """(airframe, gains) for the flight options; user errors become UserError."""
     from quadpilot.cli import UserError
-    from quadpilot.design.gainfile import GainFileError, load_gains
     from quadpilot.design.pipeline import design_gains
+    from quadpilot.gainfile import GainFileError, load_gains
     from quadpilot.model.airframe import AirframeError, load_airframe
 
     try:
@@ -113,7 +113,7 @@ def run(args) -> int:
     from quadpilot.model import state as S
 
     airframe, gains = load_design(args)
-    trajectory = parse_reference(args.trajectory, gains["trim_x"][S.POS])
+    trajectory = parse_reference(args.trajectory, gains.trim_x[S.POS])
     vehicle = airframe.scaled(mass=args.mass_scale, inertia=args.inertia_scale)
     noise = NoiseSettings.paper(gains, args.seed) if args.noise == "paper" else None
     record = simulate_closed_loop(

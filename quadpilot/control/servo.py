@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from quadpilot.design.gainfile import Gains
+from quadpilot.gainfile import Gains
 
 
 @njit(cache=True)
@@ -55,21 +55,18 @@ def _servo_step(x_dev, reference_dev, rows, K, z, low, high, trim_u, dt_s):
 
 class ServoLaw:
     def __init__(self, gains: Gains):
-        self.Kx = gains["Kx"]  # also the level hold's attitude feedback (loop)
-        self.limits = gains["input_limits"]
+        self.Kx = gains.servo.Kx  # also the level hold's attitude feedback (loop)
+        self.limits = gains.servo.input_limits
         self._low = -self.limits
-        self._trim_u = gains["trim_u"]
-        self._trim_tracked = np.array(
-            [gains["trim_x"][gains.state_indices[gains.state_names.index(n)]]
-             for n in gains.tracked_names]
-        )  # fmt: skip
-        self._rows = np.array([gains.state_names.index(n) for n in gains.tracked_names])
+        self._trim_u = gains.trim_u
+        self._rows = np.array(gains.tracked_rows)
+        self._trim_tracked = gains.trim_state[self._rows]
         n, p, m = len(gains.state_names), len(gains.tracked_names), len(gains.input_names)
         # z = [x̂ - I_rᵀ r; e_I; e_II] with one gain [K_x K_I K_II] (zero for an absent
         # integrator); e_i and e_ii are views into it.
         self._z = np.zeros(n + 2 * p)
         self.e_i, self.e_ii = self._z[n : n + p], self._z[n + p :]
-        KI, KII = gains["KI"], gains["KII"]
+        KI, KII = gains.servo.KI, gains.servo.KII
         self._K = np.hstack([self.Kx, KI if KI.size else np.zeros((m, p)),
                              KII if KII.size else np.zeros((m, p))])  # fmt: skip
         self._dt_s = float(gains.dt_s)

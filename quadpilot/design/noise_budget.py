@@ -26,9 +26,9 @@ import dataclasses
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
-from quadpilot.design.gainfile import Gains
 from quadpilot.design.kalman import van_loan
 from quadpilot.design.lqservo import selection
+from quadpilot.gainfile import Gains
 from quadpilot.model import state as S
 
 POSITION_NAMES = ("X", "Y", "Z")
@@ -46,13 +46,13 @@ class NoiseBudget:
 def closed_loop(gains: Gains, perfect_state: bool = False):
     """(A, B_w, B_v) of one tick, z ← A z + B_w w + B_v v, for z = [x, x̂⁻, e_I, e_II]
     (the integrators the design has), gusts w and sensor noise v."""
-    Phi, Gam, C = gains["Phi"], gains["Gamma"], gains["C"]
-    Kx, K = gains["Kx"], gains["kf_K"]
+    Phi, Gam, C = gains.model.Phi, gains.model.Gamma, gains.model.C
+    Kx, K = gains.servo.Kx, gains.kalman.K
     n, m = Gam.shape
     p = len(gains.tracked_names)
     ny = C.shape[0]
     k = gains.n_integrators
-    K_e = np.hstack([gains["KI"], gains["KII"]][:k]) if k else np.zeros((m, 0))
+    K_e = np.hstack([gains.servo.KI, gains.servo.KII][:k]) if k else np.zeros((m, 0))
     Ir = selection(tuple(S.STATE_NAMES.index(t) for t in gains.tracked_names), gains.state_indices)
     eye = np.eye(n)
     # x̂⁺ = Mx x + Mh x̂⁻ + Mv v
@@ -109,16 +109,16 @@ def gust_covariance(gains: Gains, channel: str | None = None) -> np.ndarray:
     Not the filter's ``kf_Qd``: that may also hold the fictitious input noise of
     loop transfer recovery, which is not flown.
     """
-    G, W = gains["kf_G"], np.array(gains["kf_W"], float)
+    G, W = gains.kalman.G, np.array(gains.kalman.W, float)
     if channel is not None:
         keep = [S.STATE_NAMES[k] == channel for k in S.DISTURBANCE_STATES]
         W = np.diag(np.where(keep, np.diag(W), 0.0))
-    return van_loan(gains["A"], G @ W @ G.T, gains.dt_s)[1]
+    return van_loan(gains.model.A, G @ W @ G.T, gains.dt_s)[1]
 
 
 def noise_budget(gains: Gains) -> NoiseBudget:
     """The stationary rms position error of ``gains`` against its own noise model."""
-    Qd, Rd = gust_covariance(gains), gains["kf_Rd"]
+    Qd, Rd = gust_covariance(gains), gains.kalman.Rd
     A, Bw, Bv, radius = _stable_loop(gains)
     gusts, sensors = Bw @ Qd @ Bw.T, Bv @ Rd @ Bv.T
     Ap, Bwp, _ = closed_loop(gains, perfect_state=True)

@@ -13,11 +13,11 @@ import control
 import numpy as np
 import scipy
 
-from quadpilot.design.gainfile import Gains
 from quadpilot.design.kalman import NoiseModel, kalman_design
 from quadpilot.design.linearize import linearize
 from quadpilot.design.lqservo import ServoWeights, lq_servo
 from quadpilot.design.reduce import delete, full_model, reduce_paper
+from quadpilot.gainfile import Gains, KalmanGains, LinearModel, Provenance, ServoGains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import RPM_TO_RAD_S, Airframe
 from quadpilot.model.inputs import (
@@ -139,19 +139,7 @@ def design_gains(
         input_names, input_units = PILOT_COMMAND_NAMES, ("rad/s",) * 4
     else:
         input_names, input_units = ATTITUDE_SETPOINT_NAMES, ATTITUDE_SETPOINT_UNITS
-    matrices = {
-        "trim_x": tr.x, "trim_u": tr.u, "A": A, "B": B, "C": C, "D": D,
-        "Phi": kf.Phi, "Gamma": kf.Gamma, "Kx": Kx, "KI": KI, "KII": KII,
-        "input_limits": np.asarray(weights.input_limits, float),
-        "servo_Q": disc.Q, "servo_R": disc.R,
-        "kf_Qd": kf.Qd, "kf_Rd": kf.Rd, "kf_K": kf.K_filter,
-        "kf_P_posterior": kf.P_posterior, "kf_P_prior": kf.P_prior,
-        "kf_L_predictor": kf.L_predictor, "kf_G": kf.G, "kf_W": kf.W, "kf_V": kf.V,
-        "kf_L_continuous": kf.L_continuous,
-    }  # fmt: skip
     return Gains(
-        airframe_name=airframe.name,
-        airframe_hash=airframe.content_hash(),
         interface=interface,
         n_integrators=n_integrators,
         heading=heading,
@@ -164,20 +152,41 @@ def design_gains(
         output_names=output_names,
         output_units=tuple(S.STATE_UNITS[k] for k in outputs),
         tracked_names=tuple(S.STATE_NAMES[k] for k in tracked),
-        matrices=matrices,
-        weights=dataclasses.asdict(weights),
-        noise=dataclasses.asdict(noise),
-        poles={
-            "open_loop_full": list(np.linalg.eigvals(np.asarray(sys16.A))),
-            "open_loop_reduced": list(np.linalg.eigvals(A)),
-            "servo_continuous": list(cont.poles),
-            "servo_discrete": list(disc.poles),
-            "observer_continuous": list(kf.poles_continuous),
-            "observer_discrete": list(kf.poles_discrete),
-        },
-        versions={
-            "numpy": np.__version__,
-            "scipy": scipy.__version__,
-            "control": control.__version__,
-        },  # fmt: skip
+        trim_x=tr.x,
+        trim_u=tr.u,
+        model=LinearModel(A=A, B=B, C=C, D=D, Phi=kf.Phi, Gamma=kf.Gamma),
+        servo=ServoGains(
+            Kx=Kx, KI=KI, KII=KII, input_limits=weights.input_limits, Q=disc.Q, R=disc.R
+        ),  # fmt: skip
+        kalman=KalmanGains(
+            Qd=kf.Qd,
+            Rd=kf.Rd,
+            K=kf.K_filter,
+            P_posterior=kf.P_posterior,
+            P_prior=kf.P_prior,
+            L_predictor=kf.L_predictor,
+            G=kf.G,
+            W=kf.W,
+            V=kf.V,
+            L_continuous=kf.L_continuous,
+        ),  # fmt: skip
+        provenance=Provenance(
+            airframe_name=airframe.name,
+            airframe_hash=airframe.content_hash(),
+            weights=dataclasses.asdict(weights),
+            noise=dataclasses.asdict(noise),
+            poles={
+                "open_loop_full": list(np.linalg.eigvals(np.asarray(sys16.A))),
+                "open_loop_reduced": list(np.linalg.eigvals(A)),
+                "servo_continuous": list(cont.poles),
+                "servo_discrete": list(disc.poles),
+                "observer_continuous": list(kf.poles_continuous),
+                "observer_discrete": list(kf.poles_discrete),
+            },
+            versions={
+                "numpy": np.__version__,
+                "scipy": scipy.__version__,
+                "control": control.__version__,
+            },  # fmt: skip
+        ),
     )

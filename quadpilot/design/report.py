@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from quadpilot.design.gainfile import Gains
 from quadpilot.design.linearize import linearize
 from quadpilot.design.lqservo import ServoWeights, augment, lq_servo, selection, zoh
 from quadpilot.design.pipeline import design_name, model_of
@@ -35,6 +34,7 @@ from quadpilot.design.reduce import (
     observability_rank,
     pbh_modes,
 )
+from quadpilot.gainfile import Gains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import RPM_TO_RAD_S, Airframe
 from quadpilot.model.plant import Plant
@@ -137,10 +137,15 @@ def step_responses(gains: Gains) -> list[StepResponse]:
     integrators also get the paper's eq. 2 path, which has no proportional
     kick from r and so shows what the shift adds.
     """
-    A, B = gains["A"], gains["B"]
+    A, B = gains.model.A, gains.model.B
     states = gains.state_indices
     tracked = tuple(S.STATE_NAMES.index(n) for n in gains.tracked_names)
-    w = ServoWeights(**{**gains.weights, "input_limits": tuple(gains.weights["input_limits"])})
+    w = ServoWeights(
+        **{
+            **gains.provenance.weights,
+            "input_limits": tuple(gains.provenance.weights["input_limits"]),
+        }
+    )
     K = lq_servo(A, B, states, tracked, gains.n_integrators, w).K
     n, p = A.shape[0], len(tracked)
     Ir = selection(tracked, states)
@@ -153,7 +158,7 @@ def step_responses(gains: Gains) -> list[StepResponse]:
     integrator_rows[n : n + p] = np.eye(p) if gains.n_integrators >= 1 else 0.0
     kick = K[:, :n] @ Ir.T  # the runtime shift: u gets +K_x I_rᵀ r
     paths = ("runtime", "eq. 2") if gains.n_integrators >= 1 else ("runtime",)
-    limits = np.asarray(gains.weights["input_limits"], float)
+    limits = np.asarray(gains.provenance.weights["input_limits"], float)
     scales = np.array([f for f, _ in input_scales(gains)])
     out = []
     for path in paths:
@@ -190,12 +195,12 @@ def full_model(gains: Gains, airframe: Airframe):
 def analyse(gains: Gains, airframe: Airframe) -> DesignAnalysis:
     if airframe.content_hash() != gains.airframe_hash:
         raise ValueError(
-            f"report: gains were made for airframe {gains.airframe_name!r} "
+            f"report: gains were made for airframe {gains.provenance.airframe_name!r} "
             f"(sha256 {gains.airframe_hash[:12]}…), not {airframe.name!r}"
         )
     sys16 = full_model(gains, airframe)
     A16, B16, C16 = (np.asarray(m) for m in (sys16.A, sys16.B, sys16.C))
-    A, B, C = gains["A"], gains["B"], gains["C"]
+    A, B, C = gains.model.A, gains.model.B, gains.model.C
     return DesignAnalysis(
         gains,
         A16.shape[0], controllability_rank(A16, B16), observability_rank(A16, C16),
@@ -247,7 +252,7 @@ MODEL_TEXT = {
 
 
 def _weight_section(g: Gains) -> list[str]:
-    w = g.weights
+    w = g.provenance.weights
     deg = math.degrees
     limits = [
         ["u v w", f"{_num(w['velocity_limit_m_s'])} m/s", _num(w["velocity_limit_m_s"] ** -2)],
@@ -275,8 +280,8 @@ def _weight_section(g: Gains) -> list[str]:
     for kind, n_int in (("e_I", 1), ("e_II", 2)):
         if g.n_integrators >= n_int:
             aug += [(f"{kind}[{t}]", "") for t in g.tracked_names]
-    q = np.diag(g["servo_Q"])
-    r = np.diag(g["servo_R"])
+    q = np.diag(g.servo.Q)
+    r = np.diag(g.servo.R)
     return [
         "## Weights",
         "",
@@ -308,7 +313,7 @@ POLE_SETS = (
 def _pole_section(a: DesignAnalysis) -> list[str]:
     g = a.gains
     lines = ["## Poles", "", f"![pole map]({a.name}-poles.png)", ""]
-    unstable = [z for z in g.poles["open_loop_full"] if z.real > UNSTABLE_TOLERANCE]
+    unstable = [z for z in g.provenance.poles["open_loop_full"] if z.real > UNSTABLE_TOLERANCE]
     if unstable:
         lines.append(
             "Unstable open-loop poles (Re > "
@@ -316,8 +321,8 @@ def _pole_section(a: DesignAnalysis) -> list[str]:
         )
     else:
         lines.append(f"No open-loop pole has Re > {UNSTABLE_TOLERANCE:g}.")
-    cl_max = max(z.real for z in g.poles["servo_continuous"])
-    cl_fast = max(abs(z) for z in g.poles["servo_continuous"])
+    cl_max = max(z.real for z in g.provenance.poles["servo_continuous"])
+    cl_fast = max(abs(z) for z in g.provenance.poles["servo_continuous"])
     lines += [
         f"Slowest closed-loop servo pole: Re = {_num(cl_max)} 1/s; fastest |s| = "
         f"{_num(cl_fast)} rad/s (the loop's Nyquist frequency is "
@@ -328,7 +333,8 @@ def _pole_section(a: DesignAnalysis) -> list[str]:
     for key, title in POLE_SETS:
         lines += [f"### {title}", ""]
         lines += _table(
-            ["pole (1/s)", "ω_n (rad/s)", "ζ"], [list(r) for r in _pole_rows(g.poles[key])]
+            ["pole (1/s)", "ω_n (rad/s)", "ζ"],
+            [list(r) for r in _pole_rows(g.provenance.poles[key])],
         )
         lines.append("")
     return lines
@@ -384,7 +390,7 @@ def _step_section(a: DesignAnalysis) -> list[str]:
              _num(s.overshoot_pct, 3)]
             + [_num(v, 3) for v in peaks]
         )  # fmt: skip
-    limits = g.weights["input_limits"]
+    limits = g.provenance.weights["input_limits"]
     worst = max(float(np.max(np.abs(s.input_fraction))) for s in a.steps)
     return [
         "## Linear closed-loop steps",
@@ -407,20 +413,20 @@ def _step_section(a: DesignAnalysis) -> list[str]:
 
 def markdown(a: DesignAnalysis) -> str:
     g = a.gains
-    versions = ", ".join(f"{k} {v}" for k, v in g.versions.items())
+    versions = ", ".join(f"{k} {v}" for k, v in g.provenance.versions.items())
     lines = [
         f"# Design report: {a.name}",
         "",
         f"Generated by `quadpilot gains` next to `{a.name}.json`.",
         "",
-        f"- airframe: {g.airframe_name} (sha256 {g.airframe_hash[:12]})",
+        f"- airframe: {g.provenance.airframe_name} (sha256 {g.airframe_hash[:12]})",
         f"- interface: {g.interface}",
         f"- integrators: {g.n_integrators}",
         f"- heading held: {HEADING_TEXT[g.heading]}",
         f"- loop rate: {_num(g.loop_rate_hz)} Hz",
         f"- design model: {MODEL_TEXT[model_of(g)]}",
         f"- Kalman filter input recovery (LTR, not flown): "
-        f"{_num(g.noise.get('input_recovery_std', 0.0))} input units/√s",
+        f"{_num(g.provenance.noise.get('input_recovery_std', 0.0))} input units/√s",
         f"- states: {' '.join(g.state_names)}; tracked: {' '.join(g.tracked_names)}",
         f"- library versions: {versions}",
         "",
@@ -439,7 +445,7 @@ def plot_poles(a: DesignAnalysis, path: Path) -> None:
     markers = ("x", "+", "o", "s")
     for ax, zoom in zip(axes, (False, True)):
         for (key, title), mk in zip(POLE_SETS, markers):
-            z = np.asarray(a.gains.poles[key], complex)
+            z = np.asarray(a.gains.provenance.poles[key], complex)
             ax.plot(z.real, z.imag, ls="none", marker=mk, mfc="none", label=title)
         if zoom:
             ax.set_xlim(-ZOOM_HALF_WIDTH_RAD_S, 0.3 * ZOOM_HALF_WIDTH_RAD_S)

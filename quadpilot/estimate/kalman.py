@@ -25,7 +25,7 @@ import math
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from quadpilot.design.gainfile import Gains
+from quadpilot.gainfile import Gains
 
 
 class MeasurementRejected(ValueError):
@@ -38,23 +38,23 @@ class StateEstimator:
     def __init__(self, gains: Gains, initial_std: dict[str, float] | None = None):
         self.gains = gains
         n, m = len(gains.state_names), len(gains.input_names)
-        self._trim_x = gains["trim_x"][list(gains.state_indices)]
-        self._trim_u = gains["trim_u"]
-        self._position_rows = [gains.state_names.index(n) for n in ("X", "Y", "Z")]
+        self._trim_x = gains.trim_state
+        self._trim_u = gains.trim_u
+        self._position_rows = [gains.state_row[n] for n in ("X", "Y", "Z")]
         self._trim_position = self._trim_x[self._position_rows]
-        self._out_row = {name: i for i, name in enumerate(gains.output_names)}
+        self._out_row = gains.output_row
         self._out_state = {
-            name: gains.state_indices[int(np.argmax(gains["C"][i]))]
+            name: gains.state_indices[int(np.argmax(gains.model.C[i]))]
             for name, i in self._out_row.items()
         }
         self.kf = KalmanFilter(dim_x=n, dim_z=len(gains.output_names), dim_u=m)
-        self.kf.F = gains["Phi"].copy()
-        self.kf.B = gains["Gamma"].copy()
-        self.kf.Q = gains["kf_Qd"].copy()
-        self.kf.H = gains["C"].copy()
-        self.kf.R = gains["kf_Rd"].copy()
+        self.kf.F = gains.model.Phi.copy()
+        self.kf.B = gains.model.Gamma.copy()
+        self.kf.Q = gains.kalman.Qd.copy()
+        self.kf.H = gains.model.C.copy()
+        self.kf.R = gains.kalman.Rd.copy()
         if initial_std is None:
-            self.kf.P = gains["kf_P_posterior"].copy()
+            self.kf.P = gains.kalman.P_posterior.copy()
         else:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in gains.state_names])
         self._u_held = np.zeros(m)
@@ -147,10 +147,10 @@ class StateEstimator:
         if cached is None:
             rows = [self._out_row[k] for k in names]
             cached = (
-                self.gains["C"][rows],
-                self.gains["D"][rows],
-                np.array([self.gains["trim_x"][self._out_state[k]] for k in names]),
-                self.gains["kf_Rd"][np.ix_(rows, rows)],
+                self.gains.model.C[rows],
+                self.gains.model.D[rows],
+                np.array([self.gains.trim_x[self._out_state[k]] for k in names]),
+                self.gains.kalman.Rd[np.ix_(rows, rows)],
             )
             self._row_cache[names] = cached
         return cached
