@@ -3,7 +3,8 @@
 Each command module provides ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int``; heavy imports happen inside ``run`` so ``--help`` is fast.
 Errors a user can fix (bad flag values, files, unreachable vehicles) are
-raised as ``UserError`` and printed as one line with exit status 2.
+``quadpilot.errors.UserError``s, raised by the library or the command, and
+printed as one line with exit status 2.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from quadpilot.errors import UserError
 
 COMMANDS: dict[str, str] = {
     "gains": "quadpilot.commands.gains",
@@ -22,10 +25,6 @@ COMMANDS: dict[str, str] = {
     "demo": "quadpilot.commands.demo",
     "report": "quadpilot.commands.report",
 }
-
-
-class UserError(Exception):
-    """A problem the user can fix; printed as one line, exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):

@@ -4,33 +4,29 @@ The reproduction of Bauer et al. Fig. 3-4 and every "beyond the paper" study
 runs here: the nonlinear model at its physics step (1 ms), the controller at
 the gain file's loop rate with the input held between ticks, the filterpy
 Kalman filter started off by the paper's initial error, integrators at zero,
-vehicle at hover.  Each tick, in a fixed order: measure → update → command →
-integrate the plant over the tick → predict.  The SITL flight loop follows
-the same order over MAVLink.
+vehicle at hover.  Each tick: measure the true state, one ``Autopilot.step``
+(update → supervise → command → predict, the same step the MAVLink flight
+loop runs), then integrate the plant over the tick with the step's input.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
-from quadpilot.control.servo import ServoLaw
-from quadpilot.estimate.kalman import StateEstimator
+from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits, Transition
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
+from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
 from quadpilot.gainfile import Gains
+from quadpilot.measurement import KIND_OF, Measurement
 from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S, Plant
 from quadpilot.reference.base import Trajectory
-
-# The paper's initial estimation error (Section 4): 1 cm, 0.1 m/s, 1 °/s, 1°.
-PAPER_INITIAL_ERROR = {
-    "X": 0.01, "Y": 0.01, "Z": 0.01, "u": 0.1, "v": 0.1, "w": 0.1,
-    "P": math.radians(1.0), "Q": math.radians(1.0), "R": math.radians(1.0),
-    "phi": math.radians(1.0), "theta": math.radians(1.0),
-}  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +57,8 @@ class FlightRecord:
     u: np.ndarray  # (N, 4) input sent, interface units
     input_limits: np.ndarray  # (4,) ± about trim
     trim_u: np.ndarray
+    transitions: tuple[Transition, ...]  # the supervisor's, the first one starts tracking
+    tracked_to_end: bool  # False: the supervisor ended tracking before the duration
 
     @property
     def position_error_m(self) -> np.ndarray:
@@ -82,41 +80,48 @@ class FlightRecord:
         )
 
 
-def measure(x16: np.ndarray, names: tuple[str, ...], rng, std: dict[str, float] | None):
-    """The named outputs of the true state, with Gaussian noise when ``std`` is given."""
-    out = {}
+def measure(
+    x16: np.ndarray, t_s: float, names: tuple[str, ...], rng, std: Mapping[str, float] | None
+) -> list[Measurement]:
+    """The named outputs of the true state as tagged measurements, one per kind, with
+    Gaussian noise when ``std`` is given (drawn in the order of ``names``)."""
+    by_kind: dict[str, dict[str, float]] = {}
     for name in names:
         value = float(x16[S.STATE_NAMES.index(name)])
         if std is not None:
             value += rng.normal(0.0, std[name])
-        out[name] = value
-    return out
+        by_kind.setdefault(KIND_OF[name], {})[name] = value
+    return [Measurement(kind, t_s, values) for kind, values in by_kind.items()]
 
 
 def simulate_closed_loop(
     gains: Gains,
-    trajectory: Trajectory,
+    trajectory: Trajectory | str,
     *,
     duration_s: float,
     airframe: Airframe,
     physics_dt_s: float = DEFAULT_PHYSICS_DT_S,
     noise: NoiseSettings | None = None,
-    initial_error: dict[str, float] = PAPER_INITIAL_ERROR,
+    initial_error: Mapping[str, float] = PAPER_INITIAL_ERROR,
+    limits: SupervisorLimits = DEFAULT_LIMITS,
 ) -> FlightRecord:
-    """Fly ``trajectory`` with the design in ``gains`` on the nonlinear ``airframe``."""
+    """Fly ``trajectory`` with the design in ``gains`` on the nonlinear ``airframe``.
+
+    The flight starts at trim with the estimate off by ``initial_error`` and
+    ends after ``duration_s`` or when the autopilot's supervisor ends tracking
+    (the record then says why: ``transitions``, ``tracked_to_end``).
+    """
     plant = Plant.from_airframe(airframe)
     dt = gains.dt_s
     n_ticks = int(round(duration_s / dt))
     rng = np.random.default_rng(noise.seed if noise else 0)
     x = gains.trim_x.copy()
-    est = StateEstimator(gains, initial_std=initial_error)
     x0_est = x.copy()
     for name, err in initial_error.items():
-        if name in gains.state_names:
+        if name in gains.state_row:
             x0_est[S.STATE_NAMES.index(name)] += err
-    est.reset(x0_est)
-    servo = ServoLaw(gains)
-    tracked_rows = [S.STATE_NAMES.index(n) for n in gains.tracked_names]
+    autopilot = Autopilot(gains, trajectory, limits=limits, initial_std=initial_error,
+                          initial_estimate=x0_est)  # fmt: skip
     gust_std = None
     if noise is not None:
         gust_std = np.array(
@@ -125,21 +130,23 @@ def simulate_closed_loop(
     ts, xs, refs, ests, us = [], [], [], [], []
     for k in range(n_ticks):
         t = k * dt
-        est.update(measure(x, gains.output_names, rng, noise.measurement_std if noise else None))
-        ref = np.zeros(len(tracked_rows))
-        ref[:3] = trajectory.position_ned_m(t)
-        if len(tracked_rows) > 3:
-            ref[3:] = gains.trim_x[tracked_rows[3:]]
-        u = servo.command(est.x_dev, ref)
+        std = noise.measurement_std if noise else None
+        decision = autopilot.step(t, measure(x, t, gains.output_names, rng, std))
+        if decision.state != FlightState.TRACKING:
+            break
         ts.append(t)
         xs.append(x.copy())
-        refs.append(ref[:3])
-        ests.append(est.x_dev + gains.trim_x[list(gains.state_indices)])
-        us.append(u)
+        refs.append(decision.reference[:3])
+        ests.append(decision.estimate)
+        us.append(decision.u)
         d = None if gust_std is None else rng.normal(0.0, gust_std)
-        x = plant.advance(gains.interface, x, u, dt, physics_dt_s, disturbance=d)
-        est.predict(u)
+        x = plant.advance(gains.interface, x, decision.u, dt, physics_dt_s, disturbance=d)
     return FlightRecord(
-        t_s=np.array(ts), x=np.array(xs), p_ref_ned_m=np.array(refs), x_est=np.array(ests),
-        u=np.array(us), input_limits=gains.servo.input_limits, trim_u=gains.trim_u,
+        t_s=np.array(ts), x=np.array(xs).reshape(-1, S.N_STATES),
+        p_ref_ned_m=np.array(refs).reshape(-1, 3),
+        x_est=np.array(ests).reshape(-1, len(gains.state_names)),
+        u=np.array(us).reshape(-1, len(gains.input_names)),
+        input_limits=gains.servo.input_limits, trim_u=gains.trim_u,
+        transitions=tuple(autopilot.transitions),
+        tracked_to_end=autopilot.state == FlightState.TRACKING,
     )  # fmt: skip

@@ -18,13 +18,14 @@ import math
 
 import numpy as np
 
+from quadpilot.errors import UserError
 from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 
 TRACKING = "tracking"
 MEASURED = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
 
 
-class FlightLogError(ValueError):
+class FlightLogError(UserError, ValueError):
     """A log file that is not a quadpilot flight log."""
 
 
@@ -87,7 +88,7 @@ def _number(text) -> float:
 
 
 class FlightLogWriter:
-    """Appends rows to a CSV file (opened by ``open``, flushed on ``close``)."""
+    """Appends rows to a CSV file (opened by ``open`` or the first row, flushed on ``close``)."""
 
     def __init__(self, path: str, meta: dict, names: list[str]):
         self.path, self.meta, self.names = path, meta, names
@@ -101,9 +102,15 @@ class FlightLogWriter:
         self._csv.writerow(self.names)
 
     def write(self, row: list) -> None:
+        if self._file is None:
+            self.open()
         # repr: the shortest text that reads back to the same float (a lossless log).
         self._csv.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v)
                             for v in row])  # fmt: skip
+
+    def flush(self) -> None:
+        if self._file is not None:
+            self._file.flush()
 
     def close(self) -> None:
         if self._file is not None:

@@ -1,329 +1,262 @@
-"""The real-time flight loop: MAVLink in, Kalman filter and LQ servo, setpoints out.
+"""The real-time flight loop: the autopilot step driven over MAVLink.
 
 Ticks are driven by the vehicle's ATTITUDE stream (so the loop runs in SITL
-lockstep, one answer per tick), with a wall-clock fallback that notices a
-lost stream.  Every tick, in this fixed order (the order of
-``quadpilot.closedloop``):
+lockstep, one answer per tick), with a wall-clock watch that notices a lost
+stream.  The loop does the I/O around ``Autopilot.step``, in this order per
+tick:
 
-1. measure  — sensor messages received since the last tick, decoded and
-              checked (``link.measurements``), in arrival order;
-2. update   — stacked into as few filter updates as possible, each with
-              its own rows of H and R;
-3. supervise — THE failsafe decision (``_supervise``, the only place);
-4. command  — servo law on the estimate (tracking), level hold, or a
-              keep-alive while the vehicle lands;
-5. output   — the setpoint through the chosen interface;
-6. predict  — one filter prediction with the input just sent; the
-              update's covariance step and the next gain are computed
-              here, after the setpoint is out (``estimate.kalman``);
-7. log      — one CSV row; the tick's compute time (steps 1-6) recorded;
-              what survives the tick is frozen out of the garbage collector.
+1. measure — sensor messages received since the last tick, decoded and
+             checked (``link.measurements``), in arrival order;
+2. step    — ``Autopilot.step``: update, supervise, command, predict;
+3. output  — the step's input as the vehicle's setpoint (``link.adapter``);
+4. finish  — the step's deferred covariance work, after the setpoint is out;
+5. act     — the step's request carried out without blocking the tick: a
+             land command sent and re-sent until its ACK arrives, or setpoints
+             stopped;
+6. log     — one CSV row, streamed to the file (nothing kept per tick).
 
-Start-up follows the vehicle profile (``link.profiles``): stream rates, the
-thrust factor from the vehicle's hover parameter, ArduPilot's EKF origin and
-the wait for LOCAL_POSITION_NED, arming and the setpoint mode in the
-profile's order, PX4's pre-stream of level hover setpoints before OFFBOARD.
-Setpoints go out through ``link.adapter`` (thrust scaling, yaw command).
-
-Failsafes: no vision for ``vision_timeout_s`` → hold level at hover thrust
-for ``hold_s``, then land; estimate farther than ``box_half_m`` from the
-start on any axis → land; attitude stream silent for ``attitude_timeout_s``
-(wall) → stop commanding, so the flight controller's own setpoint-loss
-failsafe acts.  Every transition is logged with its reason.
+Start-up is the vehicle profile's (``link.startup``).  Between ticks the
+loop keeps our heartbeat going and, when no ATTITUDE has come for the
+supervisor's ``attitude_timeout_s`` of wall time, steps the autopilot with
+no measurements and the stream's age, so the same supervisor decides.
 """
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
-import gc
-import glob
 import logging
 import math
 import os
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
-import numpy as np
-
-from quadpilot.closedloop import PAPER_INITIAL_ERROR
-from quadpilot.control.servo import ServoLaw
-from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
-from quadpilot.flightlog import MEASURED, TRACKING, FlightData, FlightLogWriter, columns_for
-from quadpilot.gainfile import Gains
+from quadpilot.autopilot import (
+    Autopilot,
+    Decision,
+    FlightState,
+    Request,
+    Transition,
+    VehicleReport,
+)
+from quadpilot.errors import UserError
+from quadpilot.flightlog import (
+    MEASURED,
+    FlightData,
+    FlightLogWriter,
+    columns_for,
+    read_flight_log,
+)
 from quadpilot.link.adapter import SetpointAdapter
-from quadpilot.link.connection import VehicleLink
-from quadpilot.link.measurements import POSITION, VELOCITY, MeasurementDecoder, Rejected
-from quadpilot.link.profiles import thrust_scale
+from quadpilot.link.connection import LinkStats, VehicleLink
+from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.setpoints import encode
-from quadpilot.model import state as S
-from quadpilot.reference.base import Trajectory
+from quadpilot.link.startup import StartupConfig, start_vehicle
+from quadpilot.measurement import POSITION, VELOCITY
 
 log = logging.getLogger("quadpilot.loop")
 
-# Loop states (the failsafe state machine).
-STARTING, VISION_HOLD, LANDING, ATTITUDE_LOST, DONE = (
-    "starting", "vision_hold", "landing", "attitude_lost", "done"
-)  # fmt: skip
-BLAS_THREADS = 1  # scripts/bench_loop.py: one thread is faster for 11-state matrices
-YAW_GAIN_TIMEOUT_S = 1.0  # a vehicle without the parameter does not answer
-_LEVEL_STATES = ("P", "Q", "R", "phi", "theta", "psi")
+COMMAND_RETRY_S = 1.0  # wall seconds before a request's command is sent again
+COMMAND_ATTEMPTS = 5
 
 
-class LoopError(RuntimeError):
+class LoopError(UserError):
     """The loop cannot continue (no measurements to start from, a vehicle that went silent)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
-    """Failsafe limits and start-up choices; each default lives here."""
+    """What the loop itself needs besides the autopilot's limits; each default lives here."""
 
-    vision_timeout_s: float = 0.5
-    hold_s: float = 1.0
-    attitude_timeout_s: float = 0.5  # wall seconds
-    box_half_m: float = 20.0
-    velocity_source: str = "ODOMETRY"
-    vision_rate_hz: float | None = None  # None: the loop rate
-    initial_std: dict = dataclasses.field(default_factory=lambda: dict(PAPER_INITIAL_ERROR))
-    initial_offset: dict = dataclasses.field(default_factory=dict)  # added to the first estimate
+    startup: StartupConfig = StartupConfig()
+    start_timeout_s: float = 5.0  # wall seconds for the first vision position and velocity
     land_timeout_s: float = 120.0  # wall seconds for landing and disarming at the end
-    start_timeout_s: float = 5.0  # wall seconds for the first measurements
-    position_timeout_s: float = 30.0  # wall seconds for the vehicle's position estimate
     forward_vision: bool = False  # relay VISION_POSITION_ESTIMATE from vision_id to the FC
-    # The controller's yaw angle gain where the vehicle has no parameter for it
-    # (the SITL: the airframe's emulated attitude loop, ``fc_yaw_gain``).
-    yaw_gain_1_s: float | None = None
-
-
-def needed_streams(dt_s: float, config: LoopConfig) -> dict[str, float]:
-    """Message name -> rate (Hz) the loop needs: ATTITUDE ticks it, vision feeds the filter."""
-    loop_hz = 1.0 / dt_s
-    vision_hz = config.vision_rate_hz or loop_hz
-    return {"ATTITUDE": loop_hz, "VISION_POSITION_ESTIMATE": vision_hz,
-            config.velocity_source: vision_hz}  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
-class Transition:
-    t_s: float
-    old: str
-    new: str
-    reason: str
+class FlightResult:
+    """What a finished flight leaves: its log, how it ended and what the link counted."""
+
+    record: FlightData
+    state: FlightState  # the final one
+    transitions: tuple[Transition, ...]
+    tracked_to_end: bool  # still tracking when the flight time ran out
+    setpoints_sent: int
+    link_stats: LinkStats
+    rejected: Mapping[str, int]  # sensor messages refused by the decoder, per reason
+    filter_rejected: int
+
+    @property
+    def end_reason(self) -> str | None:
+        """Why tracking ended early (None if it tracked to the end)."""
+        if self.tracked_to_end:
+            return None
+        ended = next((tr for tr in self.transitions if tr.old == FlightState.TRACKING), None)
+        if ended is None:
+            return f"never tracked ({self.state})"
+        return f"t = {ended.t_s:.2f} s: {ended.reason}"
 
 
-def limit_blas_threads(n: int) -> bool:
-    """Set numpy's OpenBLAS thread count at run time (True if the library was found)."""
-    libdir = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
-    for path in glob.glob(os.path.join(libdir, "*openblas*")):
-        lib = ctypes.CDLL(path)
-        for name in ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads"):
-            if hasattr(lib, name):
-                getattr(lib, name)(int(n))
-                return True
-    return False
+@dataclasses.dataclass
+class _Pending:
+    """A request's command in flight: sent, not yet acknowledged."""
 
-
-def fc_yaw_gain(airframe) -> float:
-    """The yaw angle gain (1/s) of the flight controller the design assumed for ``airframe``."""
-    from quadpilot.model.inputs import attitude_loop_params
-
-    return attitude_loop_params(airframe).angle_gain_1_s
+    command: int
+    params: tuple[float, ...]
+    next_send_s: float = 0.0
+    attempts: int = 0
 
 
 class FlightLoop:
-    """One flight: start-up, ticks, failsafes, landing.  Runtime state lives here."""
+    """One flight over a link: start-up, ticks, requests, landing.  I/O state lives here."""
 
     def __init__(
         self,
         link: VehicleLink,
-        gains: Gains,
-        make_trajectory: Callable[[np.ndarray], Trajectory],
+        autopilot: Autopilot,
         config: LoopConfig = LoopConfig(),
         csv_path: str | None = None,
         on_tick: Callable[[FlightLoop], None] | None = None,
+        adapter: SetpointAdapter | None = None,
     ):
-        self.link, self.gains, self.config = link, gains, config
-        self._make_trajectory = make_trajectory
-        self.interface = gains.interface
+        self.link, self.autopilot, self.config = link, autopilot, config
+        gains = autopilot.gains
         self.dt_s = gains.dt_s
-        self.decoder = MeasurementDecoder(config.velocity_source)
-        self.estimator = StateEstimator(gains, initial_std=config.initial_std)
-        self.servo = ServoLaw(gains)
-        self.adapter = SetpointAdapter(link.profile, gains.interface)
-        self.trajectory: Trajectory | None = None
-        self.state = STARTING
-        self.transitions: list[Transition] = []
+        self.decoder = MeasurementDecoder(config.startup.velocity_source)
+        self.adapter = adapter  # or from start(): the vehicle's thrust factor and yaw gain
         self.tracked_to_end = False  # set by finish: still tracking when flight time ran out
         self.setpoints_sent = 0
-        self.filter_rejected = 0
+        self.ticks = 0
         self.on_tick = on_tick
-        self._tracked_rows = [S.STATE_NAMES.index(n) for n in gains.tracked_names]
-        self._reduced = list(gains.state_indices)
-        self._outputs = frozenset(gains.output_names)
-        self._level_rows = [gains.state_names.index(n) for n in _LEVEL_STATES
-                            if n in gains.state_names]  # fmt: skip
         self._buffer: list = []  # measurements since the last tick
-        self._latest: dict[str, float] = {}  # latest raw value of each measured name
-        self._t0_s: float | None = None  # vehicle time of the first tick
-        self._t_s = 0.0  # flight time of the latest tick
-        self._last_vision_s: float | None = None
-        self._state_since_s = 0.0
-        self._start_ned_m = np.zeros(3)
-        self._ref_extra = np.zeros(len(self._tracked_rows) - 3)
+        self._measured: dict[str, float] = {}  # the latest raw value of each measured name
         self._last_tick_wall = time.monotonic()
+        self._last_attitude = None
         self._held_tick = None  # an ATTITUDE past ``until_s``, answered by the next run()
+        self._pending: _Pending | None = None
         self._names = columns_for(gains.state_names, gains.input_names, gains.tracked_names)
-        self.rows: list[list] = []
-        meta = {
+        self._latest: list = []
+        self.meta = {
             "interface": gains.interface, "input_names": list(gains.input_names),
-            "trim_u": [float(v) for v in gains.trim_u],
-            "input_limits": [float(v) for v in gains.servo.input_limits],
+            "trim_u": gains.trim_u.tolist(), "input_limits": gains.servo.input_limits.tolist(),
             "dt_s": gains.dt_s, "n_integrators": gains.n_integrators,
         }  # fmt: skip
-        self._csv = FlightLogWriter(csv_path, meta, self._names) if csv_path else None
-        self.meta = meta
+        self._temporary = csv_path is None
+        if self._temporary:
+            fd, csv_path = tempfile.mkstemp(prefix="quadpilot-flight-", suffix=".csv")
+            os.close(fd)
+        self.csv_path = csv_path
+        self._csv = FlightLogWriter(csv_path, self.meta, self._names)
+
+    @property
+    def state(self) -> FlightState:
+        return self.autopilot.state
+
+    @property
+    def transitions(self):
+        return self.autopilot.transitions
+
+    @property
+    def t_s(self) -> float:
+        """Flight time of the latest tick."""
+        return self.autopilot.t_s
 
     # -- start-up -----------------------------------------------------------------
 
     def start(self) -> None:
-        """Streams, thrust factor, origin, arm and setpoint mode (profile order), one sample each.
-
-        The requested samples make tick 0 even where the vehicle's clock waits
-        for our first setpoint (SITL lockstep).
-        """
-        limit_blas_threads(BLAS_THREADS)
-        link, cfg, profile = self.link, self.config, self.link.profile
-        if self._csv:
-            self._csv.open()
-        needed = needed_streams(self.dt_s, cfg)
-        for name in profile.unused_streams:
-            if name not in needed:
-                link.set_message_rate(name, 0.0)
-        for name, rate in needed.items():
-            link.set_message_rate(name, rate)
-        self.adapter.thrust_scale = self._thrust_scale()
-        if profile.yaw_from_quaternion and self.interface != "direct":
-            gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)
-            self.adapter.yaw_gain_1_s = gain or cfg.yaw_gain_1_s
-            if not self.adapter.yaw_gain_1_s:
-                raise LoopError(f"{profile.name}: no {profile.yaw_gain_param} from the vehicle "
-                                "and no yaw gain configured")  # fmt: skip
-        if profile.needs_origin:
-            link.set_origin()
-            link.wait_for("LOCAL_POSITION_NED", cfg.position_timeout_s, request=True)
-        if profile.arm_before_mode:
-            link.arm()
-            if profile.prestream_s > 0:
-                self._prestream(profile.prestream_s)
-            link.enter_setpoint_mode()
-        else:
-            link.enter_setpoint_mode()
-            link.arm()
-        for name in reversed(needed):  # ATTITUDE last: it is tick 0
-            link.request_message(name)
+        """The vehicle profile's start-up procedure (``link.startup``); opens the log."""
+        self._csv.open()
+        self.adapter = start_vehicle(self.link, self.autopilot.gains, self.config.startup)
         self._last_tick_wall = time.monotonic()
-
-    def _thrust_scale(self) -> float:
-        """Our hover thrust -> the vehicle's, from its hover parameter (see link.profiles)."""
-        param = self.link.profile.hover_param
-        if param is None or self.interface == "direct":
-            return 1.0
-        hover = self.link.read_param(param)
-        if hover is None or not 0.0 < hover < 1.0:
-            raise LoopError(f"vehicle hover thrust {param} = {hover}: need a value in (0, 1)")
-        return thrust_scale(hover, float(self.gains.trim_u[3]))
-
-    def _prestream(self, duration_s: float) -> None:
-        """Answer each ATTITUDE with a level hover setpoint for ``duration_s`` of vehicle time.
-
-        The ATTITUDE that ends it stays unanswered, so a lockstep vehicle
-        waits while the mode switch is asked for.
-        """
-        link, hover_u = self.link, self.gains.trim_u
-        deadline = time.monotonic() + duration_s + self.config.start_timeout_s
-        first_s = None
-        link.request_message("ATTITUDE")  # a first tick to answer (a lockstep clock waits)
-        while time.monotonic() < deadline:
-            for msg in link.poll(self.dt_s * 5):
-                if msg.get_type() != "ATTITUDE":
-                    continue
-                t_s = msg.time_boot_ms * 1e-3
-                first_s = t_s if first_s is None else first_s
-                if t_s - first_s >= duration_s:
-                    return
-                sp = self.adapter.setpoint(hover_u, msg.yaw)
-                link.send(encode(sp, link.target(), int(t_s * 1e6)))
-            link.keepalive()
-        raise LoopError(f"pre-stream: {duration_s:g} s of ATTITUDE did not arrive "
-                        f"within {duration_s + self.config.start_timeout_s:g} wall s")  # fmt: skip
 
     # -- running ------------------------------------------------------------------
 
-    @property
-    def t_s(self) -> float:
-        """Flight time of the latest tick (s since tick 0)."""
-        return self._t_s
-
-    def run(self, until_s: float, wall_timeout_s: float = 600.0) -> str:
+    def run(self, until_s: float, wall_timeout_s: float = 600.0) -> FlightState:
         """Tick until flight time ``until_s`` (exclusive), the flight is done, or the wall bound.
 
-        Returns the loop state.  An ATTITUDE at or past ``until_s`` is kept and
-        answered by the next ``run``/``finish``, so a lockstep vehicle waits.
+        Returns the flight state.  An ATTITUDE at or past ``until_s`` is kept
+        and answered by the next ``run``/``finish``, so a lockstep vehicle waits.
         """
-        deadline = time.monotonic() + wall_timeout_s
+        started_wall = time.monotonic()
+        deadline = started_wall + wall_timeout_s
         if self._held_tick is not None:
-            if self._vehicle_time(self._held_tick) >= until_s:
+            if self.autopilot.flight_time_s(self._held_tick.time_s) >= until_s:
                 return self.state
             held, self._held_tick = self._held_tick, None
             self._tick(held)
-        while self.state != DONE and time.monotonic() < deadline:
-            msgs = self.link.poll(min(self.config.attitude_timeout_s, self.dt_s * 5))
+        limits = self.autopilot.limits
+        while self.state != FlightState.DONE and time.monotonic() < deadline:
+            msgs = self.link.poll(min(limits.attitude_timeout_s, self.dt_s * 5))
             for i, msg in enumerate(msgs):
                 self._forward(msg)
+                self._acknowledge(msg)
                 att = self._measure(msg)
                 if att is None:
                     continue
-                if self._vehicle_time(att) >= until_s:
+                if self.autopilot.t0_s is not None and (
+                    self.autopilot.flight_time_s(att.time_s) >= until_s
+                ):
                     self._held_tick = att
                     self.link.push_back(msgs[i + 1 :])
                     return self.state
                 self._tick(att)
             self.link.keepalive()
-            if time.monotonic() - self._last_tick_wall > self.config.attitude_timeout_s:
-                self._supervise(attitude_fresh=False)
-            if self.state == ATTITUDE_LOST and not self._vehicle_armed():
-                self._enter(DONE, "vehicle disarmed by its own failsafe")
+            self._resend_request()
+            age_s = time.monotonic() - self._last_tick_wall
+            if age_s > limits.attitude_timeout_s and self._last_attitude is not None:
+                self._watch(age_s)
+            if (self.state == FlightState.STARTING
+                    and time.monotonic() - started_wall > self.config.start_timeout_s):  # fmt: skip
+                have = sorted({m.kind for m in self._buffer} & {POSITION, VELOCITY})
+                raise LoopError(f"no vision position and velocity within "
+                                f"{self.config.start_timeout_s:g} s (have {have}): "
+                                "is the vision source streaming?")  # fmt: skip
         return self.state
 
-    def finish(self) -> str:
-        """Land and wait for the vehicle to disarm (bounded); close the CSV."""
-        self.tracked_to_end = self.state == TRACKING
+    def finish(self) -> FlightState:
+        """Land (if still flying) and wait for the vehicle to disarm (bounded); close the log."""
+        self.tracked_to_end = self.state == FlightState.TRACKING
         try:
-            if self.state in (TRACKING, VISION_HOLD, STARTING):
-                self._land("flight finished")
-            if self.state == LANDING:
+            if self.autopilot.end("flight finished") is not None:
+                self._request(Request.LAND)
+            if self.state == FlightState.LANDING:
                 self.run(math.inf, self.config.land_timeout_s)
-                if self.state != DONE:
+                if self.state != FlightState.DONE:
                     log.warning(
                         "vehicle still armed after %.0f s of landing", self.config.land_timeout_s
                     )
         finally:
-            if self._csv:
-                self._csv.close()
+            self._csv.close()
         return self.state
+
+    def record(self) -> FlightData:
+        """The flight so far, read back from its log."""
+        self._csv.flush()
+        return read_flight_log(self.csv_path)
+
+    def close(self) -> None:
+        """Close the log; a log the caller did not ask for is deleted."""
+        self._csv.close()
+        if self._temporary and os.path.exists(self.csv_path):
+            os.unlink(self.csv_path)
+
+    def result(self) -> FlightResult:
+        """The flight so far as a ``FlightResult`` (its log read back)."""
+        return FlightResult(
+            record=self.record(), state=self.state, transitions=tuple(self.transitions),
+            tracked_to_end=self.tracked_to_end, setpoints_sent=self.setpoints_sent,
+            link_stats=dataclasses.replace(self.link.stats),
+            rejected=dict(self.decoder.rejected), filter_rejected=self.autopilot.filter_rejected,
+        )  # fmt: skip
 
     def latest_row(self) -> dict:
         """The last logged tick as column name -> value (empty before tick 0)."""
-        return dict(zip(self._names, self.rows[-1])) if self.rows else {}
+        return dict(zip(self._names, self._latest))
 
-    def record(self) -> FlightData:
-        return FlightData.from_rows(self.meta, self._names, self.rows)
-
-    def _vehicle_time(self, att) -> float:
-        return att.time_s - (self._t0_s if self._t0_s is not None else att.time_s)
-
-    def _vehicle_armed(self) -> bool:
-        return self.link.status is None or self.link.status.armed
+    def _vehicle(self, attitude_age_s: float) -> VehicleReport:
+        status = self.link.status
+        return VehicleReport(armed=status is None or status.armed, attitude_age_s=attitude_age_s)
 
     # -- 1. measure ---------------------------------------------------------------
 
@@ -345,7 +278,7 @@ class FlightLoop:
             log.warning("rejected: %s", exc)
             return None
         self._buffer.append(m)
-        self._latest.update(m.values)
+        self._measured.update(m.values)
         return m if msg.get_type() == "ATTITUDE" else None
 
     # -- the tick -----------------------------------------------------------------
@@ -353,156 +286,72 @@ class FlightLoop:
     def _tick(self, att) -> None:
         started = time.perf_counter()
         self._last_tick_wall = time.monotonic()
-        if self._t0_s is None:
-            self._begin(att)
-        self._t_s = att.time_s - self._t0_s
-        # 2. update: the tick's measurements with their own rows of H and R.
-        for batch, kinds in self._batches():
-            try:
-                self.estimator.update(batch)
-            except MeasurementRejected as exc:
-                self.filter_rejected += 1
-                log.warning("filter rejected: %s", exc)
-                continue
-            if POSITION in kinds:
-                self._last_vision_s = self._t_s
-        self._buffer.clear()
-        # 3. supervise.
-        self._supervise(attitude_fresh=True)
-        # 4. command.
-        ref = self._reference(self._t_s)
-        u = self._command(ref)
-        # 5. output.
-        if u is not None:
-            sp = self.adapter.setpoint(u, self._latest.get("psi", 0.0))
+        self._last_attitude = att
+        # 2. step
+        decision = self.autopilot.step(att.time_s, self._buffer, self._vehicle(0.0))
+        self._buffer = []
+        # 3. output
+        if decision.u is not None:
+            sp = self.adapter.setpoint(decision.u, att.values["psi"])
             self.link.send(encode(sp, self.link.target(), int(att.time_s * 1e6)))
             self.setpoints_sent += 1
-            # 6. predict.
-            self.estimator.predict(u)
+        # 4. finish
+        self.autopilot.finish_tick()
         tick_us = (time.perf_counter() - started) * 1e6
-        # 7. log.
-        self._log_row(ref, u, tick_us)
+        # 5. act, 6. log
+        self._request(decision.request)
+        if self.state != FlightState.STARTING:
+            self._log_row(decision, tick_us)
+        self.ticks += 1
         if self.on_tick is not None:
             self.on_tick(self)
-        # What survives a tick (its log row) is kept for the flight: frozen out of
-        # the collector, whose full passes would otherwise walk the whole history
-        # (25 ms for the 150k rows of 10 min at 250 Hz: six missed ticks).
-        gc.freeze()
 
-    def _batches(self) -> list[tuple[dict[str, float], set[str]]]:
-        """The buffer as few updates as possible: one per run of distinct outputs.
+    def _watch(self, attitude_age_s: float) -> None:
+        """No ATTITUDE for a while: the supervisor decides on the stream's age alone."""
+        decision = self.autopilot.step(
+            self._last_attitude.time_s, [], self._vehicle(attitude_age_s)
+        )
+        self._request(decision.request)
 
-        With independent sensor noise (diagonal R) one stacked update equals
-        the sequential ones, and costs a third of them; a repeated output
-        (two vision messages in one tick) starts a new update so none is lost.
-        """
-        outputs = self._outputs
-        batches: list[tuple[dict[str, float], set[str]]] = []
-        for m in self._buffer:
-            values = {k: v for k, v in m.values.items() if k in outputs}
-            if not values:
-                continue
-            if not batches or batches[-1][0].keys() & values.keys():
-                batches.append(({}, set()))
-            batches[-1][0].update(values)
-            batches[-1][1].add(m.kind)
-        return batches
+    # -- 5. act: a request's command, resent until acknowledged --------------------
 
-    def _begin(self, att) -> None:
-        """Tick 0: the estimate starts at the first measurements (+ the configured offset)."""
-        have = {m.kind for m in self._buffer}
-        if not {POSITION, VELOCITY} <= have:
-            raise LoopError(
-                f"tick 0 without a vision position and velocity (have {sorted(have)}): "
-                "is the vision source streaming?"
-            )
-        self._t0_s = att.time_s
-        x16 = self.gains.trim_x.copy()
-        for name, value in self._latest.items():
-            x16[S.STATE_NAMES.index(name)] = value
-        for name, offset in self.config.initial_offset.items():
-            x16[S.STATE_NAMES.index(name)] += offset
-        self.estimator.reset(x16)
-        self._start_ned_m = np.array([self._latest[n] for n in ("X", "Y", "Z")])
-        self.trajectory = self._make_trajectory(self._start_ned_m)
-        extra = [self._latest.get(n, 0.0) for n in self.gains.tracked_names[3:]]
-        self._ref_extra = np.array(extra, float)  # e.g. hold the heading of tick 0
-        self._last_vision_s = 0.0
-        self._enter(TRACKING, "tick 0: estimate started at the first measurements")
+    def _request(self, request: Request | None) -> None:
+        if request == Request.LAND:
+            command, params = self.link.land_command()
+            self._pending = _Pending(command, params)
+            self._resend_request()
+        elif request == Request.STOP:
+            self._pending = None  # nothing to send: the vehicle's own failsafe acts
 
-    def _reference(self, t_s: float) -> np.ndarray:
-        position = self.trajectory.position_ned_m(t_s)
-        return np.concatenate([position, self._ref_extra]) if self._ref_extra.size else position
-
-    # -- 3. supervise: THE failsafe decision, the only place states change --------
-
-    def _supervise(self, attitude_fresh: bool) -> None:
-        t, cfg = self._t_s, self.config
-        if self.state in (DONE, ATTITUDE_LOST, STARTING):
+    def _resend_request(self) -> None:
+        p = self._pending
+        if p is None or time.monotonic() < p.next_send_s:
             return
-        if not attitude_fresh:
-            self._enter(ATTITUDE_LOST, f"no ATTITUDE for {cfg.attitude_timeout_s:g} s: "
-                        "setpoints stopped, the vehicle's failsafe acts")  # fmt: skip
+        if p.attempts >= COMMAND_ATTEMPTS:
+            log.warning("no COMMAND_ACK for command %d after %d attempts", p.command, p.attempts)
+            self._pending = None
             return
-        if self.state == LANDING:
-            if not self._vehicle_armed():
-                self._enter(DONE, "landed: vehicle disarmed")
+        self.link.send_command(p.command, *p.params, confirmation=p.attempts)
+        p.attempts += 1
+        p.next_send_s = time.monotonic() + COMMAND_RETRY_S
+
+    def _acknowledge(self, msg) -> None:
+        p = self._pending
+        if p is None or msg.get_type() != "COMMAND_ACK" or msg.command != p.command:
             return
-        vision_age_s = t - self._last_vision_s
-        if self.state == TRACKING:
-            position = self.estimator.position_ned_m.tolist()  # floats: cheaper than ufuncs
-            if not all(abs(p - s) <= cfg.box_half_m  # False for a NaN estimate too
-                       for p, s in zip(position, self._start_ned_m.tolist())):  # fmt: skip
-                offset_m = float(np.abs(self.estimator.position_ned_m - self._start_ned_m).max())
-                self._land(f"estimate {offset_m:.2f} m from the start, "
-                           f"outside the ±{cfg.box_half_m:g} m box")  # fmt: skip
-            elif vision_age_s > cfg.vision_timeout_s:
-                reason = f"no vision for {vision_age_s:.2f} s (> {cfg.vision_timeout_s:g} s)"
-                self._enter(VISION_HOLD, reason + ": level hold at hover thrust")
-        elif self.state == VISION_HOLD and t - self._state_since_s >= cfg.hold_s:
-            self._land(f"level hold {cfg.hold_s:g} s without vision")
+        self._pending = None
+        if msg.result != 0:  # MAV_RESULT_ACCEPTED
+            log.warning("the vehicle refused command %d (MAV_RESULT %d)", p.command, msg.result)
 
-    def _land(self, reason: str) -> None:
-        self.link.land()
-        self._enter(LANDING, reason + ": landing")
+    # -- 6. log -------------------------------------------------------------------
 
-    def _enter(self, state: str, reason: str) -> None:
-        self.transitions.append(Transition(self._t_s, self.state, state, reason))
-        log.info("t=%.2f s: %s -> %s (%s)", self._t_s, self.state, state, reason)
-        self.state = state
-        self._state_since_s = self._t_s
-
-    # -- 4. command ---------------------------------------------------------------
-
-    def _command(self, ref: np.ndarray) -> np.ndarray | None:
-        if self.state == TRACKING:
-            return self.servo.command(self.estimator.x_dev, ref)
-        if self.state == VISION_HOLD:
-            return self._level_hold()
-        if self.state == LANDING:  # answer the tick; the vehicle ignores it outside its
-            return self.gains.trim_u.copy()  # setpoint mode (and lockstep moves on)
-        return None
-
-    def _level_hold(self) -> np.ndarray:
-        """Level at hover thrust: trim input, plus (direct) the design's attitude feedback."""
-        u = self.gains.trim_u.copy()
-        if self.interface == "direct":
-            rows = self._level_rows
-            du = -self.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
-            u += np.clip(du, -self.servo.limits, self.servo.limits)
-        return u
-
-    # -- 7. log -------------------------------------------------------------------
-
-    def _log_row(self, ref, u, tick_us: float) -> None:
-        est = self.estimator.x_dev + self.gains.trim_x[self._reduced]
-        sp = [None] * 4 if u is None else [float(v) for v in u]
+    def _log_row(self, d: Decision, tick_us: float) -> None:
+        latest = self._measured
         row = [
-            self._t_s, *(float(v) for v in ref[:3]), *(float(v) for v in est),
-            *(self._latest.get(n) for n in MEASURED), *sp,
-            *(float(v) for v in self.servo.e_i), *(float(v) for v in self.servo.e_ii),
-            self.state, tick_us,
+            d.t_s, *d.reference[:3].tolist(), *d.estimate.tolist(),
+            *(latest.get(n) for n in MEASURED),
+            *([None] * len(self.meta["input_names"]) if d.u is None else d.u.tolist()),
+            *d.e_i.tolist(), *d.e_ii.tolist(), str(d.state), tick_us,
         ]  # fmt: skip
-        self.rows.append(row)
-        if self._csv:
-            self._csv.write(row)
+        self._latest = row
+        self._csv.write(row)

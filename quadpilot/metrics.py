@@ -34,11 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadpilot.errors import UserError
+
 TRANSIENT_THRESHOLD_M = 0.01  # the paper's "< 1 cm after the transient"
 SATURATION_RTOL = 1e-9  # relative closeness to a limit that counts as "at" it
 
 
-class MetricsError(ValueError):
+class MetricsError(UserError, ValueError):
     """Inputs to the metrics with the wrong shape or non-finite values."""
 
 

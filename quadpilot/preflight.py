@@ -29,12 +29,14 @@ import time
 
 import numpy as np
 
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS, SupervisorLimits
 from quadpilot.link.connection import LinkError, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.profiles import VehicleProfile, profile_for_autopilot
-from quadpilot.loop import LoopConfig, needed_streams
+from quadpilot.link.startup import StartupConfig, needed_streams
 from quadpilot.model.frames import wrap_pi
 
+DEFAULT_WINDOW_S = 2.0  # seconds of the vehicle's clock to sample the streams
 TICKS_INSIDE = 10
 TIMEOUT_MAX_S = 5.0
 HOVER_RANGE = (0.1, 0.8)
@@ -82,10 +84,16 @@ def format_table(checks: list[Check]) -> str:
 
 
 def run_preflight(
-    link: VehicleLink, gains, *, vehicle=None, config=None, window_s: float = 2.0
+    link: VehicleLink,
+    gains,
+    *,
+    vehicle=None,
+    limits: SupervisorLimits = DEFAULT_LIMITS,
+    startup: StartupConfig | None = None,
+    window_s: float = DEFAULT_WINDOW_S,
 ) -> list[Check]:
     """Every check against an open link (its profile is not trusted: the heartbeat decides)."""
-    config = config or LoopConfig()
+    startup = startup or StartupConfig()
     profile = profile_for_autopilot(link.autopilot)
     checks = [_identity(link.autopilot, profile, vehicle, gains.interface)]
     if not checks[0].passed:  # the other checks would test the wrong rules
@@ -93,13 +101,13 @@ def run_preflight(
     params = _Params(link)
     if profile.name == "ardupilot":
         checks.append(_thrust_semantics(params))
-    checks.append(_timeout(profile, params, config, gains.dt_s))
+    checks.append(_timeout(profile, params, limits, gains.dt_s))
     if profile.hover_param is not None:
-        checks.append(_hover(profile, params, float(gains.trim_u[3])))
+        checks.append(_hover(profile, params, float(gains.trim_u[gains.input_row["thrust"]])))
     checks += _vision_settings(profile, params)
     if profile.needs_origin:
         checks.append(_position(link))
-    checks += _streams(link, gains.dt_s, config, window_s)
+    checks += _streams(link, gains.dt_s, startup, window_s)
     return checks
 
 
@@ -142,13 +150,15 @@ def _thrust_semantics(params: _Params) -> Check:
                  f"set GUID_OPTIONS {int(value) | GUID_OPTION_THRUST}")  # fmt: skip
 
 
-def _timeout(profile: VehicleProfile, params: _Params, config: LoopConfig, dt_s: float) -> Check:
+def _timeout(
+    profile: VehicleProfile, params: _Params, limits: SupervisorLimits, dt_s: float
+) -> Check:
     name = profile.timeout_param
     value = params[name]
     if value is None:
         return _missing(name)
-    low = max(config.attitude_timeout_s, TICKS_INSIDE * dt_s)
-    detail = f"{value:g} s; ours {config.attitude_timeout_s:g} s, need {low:g}..{TIMEOUT_MAX_S:g}"
+    low = max(limits.attitude_timeout_s, TICKS_INSIDE * dt_s)
+    detail = f"{value:g} s; ours {limits.attitude_timeout_s:g} s, need {low:g}..{TIMEOUT_MAX_S:g}"
     if low <= value <= TIMEOUT_MAX_S:
         return Check(name, True, detail)
     return Check(name, False, detail, f"set {name} {max(profile.timeout_default_s, low):g}")
@@ -203,7 +213,7 @@ def _position(link: VehicleLink) -> Check:
     return Check("position", True, "origin set, LOCAL_POSITION_NED arrives")
 
 
-def _streams(link: VehicleLink, dt_s: float, config: LoopConfig, window_s: float) -> list[Check]:
+def _streams(link: VehicleLink, dt_s: float, config: StartupConfig, window_s: float) -> list[Check]:
     needed = needed_streams(dt_s, config)
     if window_s <= 0:
         return [Check(f"{name} stream", None, "window 0: not sampled") for name in needed] + [

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from benchjson import write_report
 
-from quadpilot.commands.gains import designs
 from quadpilot.design.pipeline import design_gains, design_name
+from quadpilot.designs import design_specs
 from quadpilot.gainfile import save_gains
 from quadpilot.model.airframe import load_airframe
 
@@ -35,8 +35,7 @@ def main(argv: list[str] | None = None) -> int:
 
     airframe = load_airframe()
     # The same design list `quadpilot gains` (all defaults) regenerates.
-    todo = designs(argparse.Namespace(interface="all", integrators="all", heading="all",
-                                      model="all"))  # fmt: skip
+    todo = design_specs()
     design_gains(airframe)  # warm-up
     seconds: dict[str, float] = {}
     with_write: dict[str, float] = {}

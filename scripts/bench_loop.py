@@ -3,7 +3,7 @@ echo, and the highest attitude rate sustained without a missed tick.
 
 1. Tick compute (one stacked filter update for position, velocity and attitude + servo
    + predict), median and p99 in µs, with one OpenBLAS thread and with the
-   library's default, in this process (quadpilot.loop.limit_blas_threads).
+   library's default, in this process (quadpilot.commands.fly.limit_blas_threads).
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
    sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
    real time; a companion subprocess on one link socket answers each
@@ -61,9 +61,9 @@ def _gains():
 
 def bench_compute(threads: int | None, ticks: int) -> dict:
     """Per-tick filter + servo time with ``threads`` BLAS threads (None: default)."""
+    from quadpilot.commands.fly import limit_blas_threads
     from quadpilot.control.servo import ServoLaw
     from quadpilot.estimate.kalman import StateEstimator
-    from quadpilot.loop import limit_blas_threads
 
     limit_blas_threads(threads or os.cpu_count())
     g = _gains()
@@ -80,6 +80,7 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
         est.update(dict(zip(("X", "Y", "Z", "u", "v", "w", "P", "Q", "R"), z)))
         u = servo.command(est.x_dev, ref)
         est.predict(u)
+        est.catch_up()
         times.append(time.perf_counter() - t0)
     us = np.array(times[WARMUP_TICKS:]) * 1e6
     return {"threads": threads or os.cpu_count(), "median_us": float(np.median(us)),
@@ -105,11 +106,13 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
               busy_poll: bool) -> None:  # fmt: skip
     """Answer ticks 0..total_ticks-1: echo blocks with bare pymavlink, loop blocks
     with the FlightLoop on the same socket; exits at tick ``total_ticks``."""
+    from quadpilot.autopilot import Autopilot, SupervisorLimits
+    from quadpilot.commands.fly import BLAS_THREADS, limit_blas_threads
+    from quadpilot.link.adapter import SetpointAdapter
     from quadpilot.link.connection import VehicleLink
     from quadpilot.link.profiles import SITL
     from quadpilot.link.setpoints import Setpoint, encode
-    from quadpilot.loop import BLAS_THREADS, FlightLoop, LoopConfig, limit_blas_threads
-    from quadpilot.reference.spec import parse_trajectory
+    from quadpilot.loop import FlightLoop
 
     limit_blas_threads(BLAS_THREADS)
     g = _gains()
@@ -117,8 +120,9 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
     hover = Setpoint("direct", tuple(g.trim_u))
-    loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
-                      LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
+    limits = SupervisorLimits(attitude_timeout_s=5.0, vision_timeout_s=5.0)
+    loop = FlightLoop(link, Autopilot(g, "hold", limits=limits),
+                      adapter=SetpointAdapter(SITL, g.interface, g.input_row))  # fmt: skip
     period_ms, loop_k0 = 1000.0 / rate_hz, None
     tick_msgs = []  # this tick's vision and velocity, which come before its ATTITUDE
     while True:
@@ -144,9 +148,10 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
         loop.run((end_k - loop_k0) * period_ms / 1000.0, wall_timeout_s=wall_s)
         if end_k >= total_ticks:
             break
-    ticks = [r[-1] for r in loop.rows]
+    ticks = loop.record().columns["tick_us"]
     print(json.dumps({"loop_ticks": len(ticks), "tick_us_median": float(np.median(ticks)),
                       "tick_us_p99": float(np.percentile(ticks, 99))}))  # fmt: skip
+    loop.close()
     link.close()
 
 
@@ -285,7 +290,7 @@ def main() -> int:
     if not all(0.0 < r <= MAX_RATE_HZ for r in rates_hz):
         p.error(f"--rates must each be in (0, {MAX_RATE_HZ:g}] Hz, got {args.rates!r}")
     result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
-    from quadpilot.loop import BLAS_THREADS, limit_blas_threads
+    from quadpilot.commands.fly import BLAS_THREADS, limit_blas_threads
 
     limit_blas_threads(BLAS_THREADS)
     result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]

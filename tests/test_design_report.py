@@ -11,6 +11,7 @@ import pytest
 from quadpilot.commands import gains as gains_command
 from quadpilot.design.pipeline import design_gains, design_name
 from quadpilot.design.report import analyse, write_report
+from quadpilot.designs import design_specs
 from quadpilot.model.airframe import load_airframe
 
 POLE_RTOL = 1e-3  # poles are printed to 4 significant digits
@@ -178,8 +179,7 @@ def test_cli_writes_report_unless_disabled_or_checking(tmp_path):
 
 def test_model_option_adds_the_papers_direct_designs_named_paper():
     def names(model):
-        args = argparse.Namespace(interface="all", integrators="all", heading="all", model=model)
-        return [design_name(*d) for d in gains_command.designs(args)]
+        return [design_name(*d) for d in design_specs(model=model)]
 
     paper = names("paper")
     assert paper == ["direct-0int-paper", "direct-1int-paper", "direct-2int-paper"]

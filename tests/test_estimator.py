@@ -79,7 +79,9 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
         u_held = u - gains.trim_u
         kf.predict(u=u_held)
         np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
-        np.testing.assert_allclose(est.kf.P, kf.P, rtol=1e-9, atol=TOL)
+        if k % 2 == 0:  # on odd ticks the next update does the deferred covariance work
+            est.catch_up()
+            np.testing.assert_allclose(est.kf.P, kf.P, rtol=1e-9, atol=TOL)
 
 
 @pytest.mark.parametrize(
@@ -101,5 +103,6 @@ def test_bad_measurements_are_rejected_counted_and_change_nothing(gains, values,
     assert (faulted.rejected, clean.rejected) == (1, 0)
     for est in (clean, faulted):
         est.predict(gains.trim_u)
+        est.catch_up()
     np.testing.assert_array_equal(faulted.x_dev, clean.x_dev)
     np.testing.assert_array_equal(faulted.kf.P, clean.kf.P)

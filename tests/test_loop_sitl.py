@@ -2,7 +2,6 @@
 the paper's spiral over MAVLink as well as in one process, the failsafes, and
 bad traffic that changes nothing."""
 
-import gc
 import math
 import select
 import socket
@@ -11,12 +10,14 @@ import threading
 import numpy as np
 import pytest
 
-from quadpilot.closedloop import PAPER_INITIAL_ERROR, simulate_closed_loop
-from quadpilot.commands.fly import flight_exit_code
+from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
+from quadpilot.closedloop import simulate_closed_loop
+from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
 from quadpilot.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
-from quadpilot.loop import ATTITUDE_LOST, DONE, LANDING, VISION_HOLD, FlightLoop, LoopConfig
+from quadpilot.loop import FlightLoop
 from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
 from sitl.config import SitlConfig
@@ -60,15 +61,14 @@ def _gains(airframe, interface):
     return load_gains(f"gains/{interface}-2int.json", airframe_hash=airframe.content_hash())
 
 
-def _spiral(start):
-    return parse_trajectory("spiral", start_ned_m=start)
+def _autopilot(gains, limits=DEFAULT_LIMITS):
+    return Autopilot(gains, "spiral", limits=limits, initial_offset=PAPER_INITIAL_ERROR)
 
 
-def _loop(url, gains, config=None, on_tick=None):
+def _loop(url, gains, limits=DEFAULT_LIMITS, on_tick=None):
     link = VehicleLink(url, SITL)
     link.open(heartbeat_timeout_s=10.0)
-    cfg = config or LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR))
-    loop = FlightLoop(link, gains, _spiral, cfg, on_tick=on_tick)
+    loop = FlightLoop(link, _autopilot(gains, limits), on_tick=on_tick)
     loop.start()
     return link, loop
 
@@ -90,8 +90,8 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     _, loop = _fly(gains, DURATION_S)
     flown = loop.record()
     m = flown.metrics()
-    sim = simulate_closed_loop(gains, _spiral((0.0, 0.0, 0.0)), duration_s=DURATION_S,
-                               airframe=airframe)  # fmt: skip
+    spiral = parse_trajectory("spiral", start_ned_m=(0.0, 0.0, 0.0))
+    sim = simulate_closed_loop(gains, spiral, duration_s=DURATION_S, airframe=airframe)
     ms = sim.metrics()
     assert m.transient_s <= TRANSIENT_MAX_S
     assert m.steady_max_error_m < STEADY_MAX_ERROR_M
@@ -105,19 +105,11 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     np.testing.assert_allclose(t, sim.t_s, atol=1e-9)
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
     assert np.max(np.abs(err[tracking] - sim.position_error_m)) <= AGREE_M
-    assert loop.state == DONE  # landed and disarmed at the end
-    assert loop.tracked_to_end and flight_exit_code(loop) == 0
+    assert loop.state == FlightState.DONE  # landed and disarmed at the end
+    assert loop.tracked_to_end and loop.result().end_reason is None
 
 
-def test_the_flight_history_is_frozen_out_of_the_garbage_collector(airframe):
-    """A full collection must never walk every logged row (a pause that grows with the flight)."""
-    gc.unfreeze()
-    _, loop = _fly(_gains(airframe, "direct"), SHORT_S)
-    assert len(loop.rows) > 0
-    assert gc.get_freeze_count() >= len(loop.rows)
-
-
-def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
+def test_vision_dropout_holds_then_lands_and_disarms(airframe):
     gains = _gains(airframe, "direct")
     with running_sitl(_sitl()) as (server, client):
         link, loop = _loop(_url(server.address), gains)
@@ -129,11 +121,12 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
         finally:
             link.close()
         armed, z_m = server.vehicle.armed, float(server.vehicle.x[2])
-    assert state == DONE
-    assert [tr.new for tr in loop.transitions[1:]] == [VISION_HOLD, LANDING, DONE]
+    S = FlightState
+    assert state == S.DONE
+    assert [tr.new for tr in loop.transitions[1:]] == [S.VISION_HOLD, S.LANDING, S.DONE]
     hold, land = loop.transitions[1:3]
     assert "no vision" in hold.reason
-    cfg = loop.config
+    cfg = loop.autopilot.limits
     assert (
         DROPOUT_AT_S + cfg.vision_timeout_s
         <= hold.t_s
@@ -142,27 +135,26 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
     assert land.t_s - hold.t_s == pytest.approx(cfg.hold_s, abs=0.011)
     # During the level hold the vehicle stayed level (it did not tumble).
     held = loop.record()
-    in_hold = held.state == VISION_HOLD
+    in_hold = held.state == S.VISION_HOLD
     assert np.max(np.abs(held.columns["meas_phi"][in_hold])) < math.radians(10)
     assert not armed and z_m == 0.0
-    # ... and `fly` / `demo` exit 1, naming what ended the flight
-    assert not loop.tracked_to_end and flight_exit_code(loop) == 1
-    assert "no vision" in capsys.readouterr().err
+    # ... and the result names what ended the flight (`fly` / `demo` exit 1 on it)
+    assert not loop.tracked_to_end and "no vision" in loop.result().end_reason
 
 
 def test_estimate_outside_the_box_lands_and_disarms(airframe):
     """The spiral leaves a 0.2 m box within seconds: land, then done when disarmed."""
     box_m = 0.2
-    config = LoopConfig(box_half_m=box_m, initial_offset=dict(PAPER_INITIAL_ERROR))
+    limits = SupervisorLimits(box_half_m=box_m)
     with running_sitl(_sitl()) as (server, _):
-        link, loop = _loop(_url(server.address), _gains(airframe, "direct"), config)
+        link, loop = _loop(_url(server.address), _gains(airframe, "direct"), limits)
         try:
             state = loop.run(DURATION_S, WALL_BOUND_S)
         finally:
             link.close()
         armed = server.vehicle.armed
-    assert state == DONE and not armed
-    assert [tr.new for tr in loop.transitions[1:]] == [LANDING, DONE]
+    assert state == FlightState.DONE and not armed
+    assert [tr.new for tr in loop.transitions[1:]] == [FlightState.LANDING, FlightState.DONE]
     assert f"outside the ±{box_m:g} m box" in loop.transitions[1].reason
     flown = loop.record()
     t_land = loop.transitions[1].t_s
@@ -233,23 +225,23 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
         return seen["attitude"] > LOSS_AFTER_TICKS
 
     params = {"LOCKSTEP_WAIT_S": 0.002, "FS_LAND_DELAY_S": 0.2, "LAND_SPEED_M_S": 2.0}
-    cfg = LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR), attitude_timeout_s=0.2)
+    limits = SupervisorLimits(attitude_timeout_s=0.2)
     with running_sitl(_sitl(**params)) as (server, _), _Proxy(server.address, drop) as proxy:
         link = VehicleLink(proxy.url, SITL)
         link.open(heartbeat_timeout_s=10.0)
         try:
-            loop = FlightLoop(link, gains, _spiral, cfg)
+            loop = FlightLoop(link, _autopilot(gains, limits))
             loop.start()
             state = loop.run(math.inf, WALL_BOUND_S)
             loop.finish()
         finally:
             link.close()
         armed = server.vehicle.armed
-    lost = [tr for tr in loop.transitions if tr.new == ATTITUDE_LOST]
+    lost = [tr for tr in loop.transitions if tr.new == FlightState.ATTITUDE_LOST]
     assert len(lost) == 1 and "no ATTITUDE" in lost[0].reason
     assert loop.setpoints_sent == LOSS_AFTER_TICKS  # each forwarded ATTITUDE answered once
     assert proxy.setpoints_after_drop == 0
-    assert state == DONE and not armed  # the SITL's own failsafe landed and disarmed it
+    assert state == FlightState.DONE and not armed  # the SITL's failsafe landed, disarmed it
 
 
 def test_bad_traffic_changes_nothing_and_is_counted(airframe):
@@ -260,7 +252,7 @@ def test_bad_traffic_changes_nothing_and_is_counted(airframe):
     sent = {"junk": 0, "bad_crc": 0, "non_finite": 0, "foreign": 0, "replayed": 0}
 
     def inject(loop):
-        if len(loop.rows) - 1 not in INJECT_TICKS:
+        if loop.ticks - 1 not in INJECT_TICKS:
             return
         t_us = round((loop.t_s) * 1e6)
         to = loop.link.local_address

@@ -9,18 +9,20 @@ import math
 import numpy as np
 import pytest
 
-from quadpilot.cli import UserError
-from quadpilot.closedloop import PAPER_INITIAL_ERROR
-from quadpilot.commands.fly import fly
+from quadpilot.autopilot import Autopilot, FlightState
+from quadpilot.errors import UserError
+from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
+from quadpilot.flight import fly
 from quadpilot.gainfile import load_gains
 from quadpilot.link.adapter import SetpointAdapter
 from quadpilot.link.connection import CommandFailed, VehicleLink
 from quadpilot.link.profiles import ARDUPILOT, PX4, SITL, px4_custom_mode, thrust_scale
 from quadpilot.link.setpoints import encode
-from quadpilot.loop import DONE, FlightLoop, LoopConfig, fc_yaw_gain
+from quadpilot.link.startup import StartupConfig, start_vehicle
+from quadpilot.loop import FlightLoop, LoopConfig
 from quadpilot.model.airframe import load_airframe
+from quadpilot.model.inputs import attitude_loop_params
 from quadpilot.preflight import run_preflight
-from quadpilot.reference.spec import parse_trajectory
 from sitl.config import SitlConfig
 from sitl.setpoints import from_attitude_target
 from sitl.testing import running_sitl
@@ -65,34 +67,40 @@ def _url(server):
     return f"udpout:{host}:{port}"
 
 
+def _yaw_gain(airframe):
+    return attitude_loop_params(airframe).angle_gain_1_s
+
+
 def _config(airframe):
-    return LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR), yaw_gain_1_s=fc_yaw_gain(airframe))
+    return LoopConfig(startup=StartupConfig(yaw_gain_1_s=_yaw_gain(airframe)))
 
 
 def _fly(server, profile, gains, airframe, duration_s, **kw):
-    modes = set()
+    seen = {"modes": set()}
 
     def on_tick(loop):
-        modes.add(loop.link.status.custom_mode)
+        seen["modes"].add(loop.link.status.custom_mode)
+        seen["statustexts"], seen["thrust_scale"] = loop.link.statustexts, loop.adapter.thrust_scale
 
-    loop = fly(_url(server), profile, gains, "spiral", duration_s=duration_s,
-               config=_config(airframe), on_tick=on_tick, preflight_window_s=0.0, **kw)  # fmt: skip
-    return loop, modes
+    result = fly(_url(server), gains, "spiral", vehicle=profile, duration_s=duration_s,
+                 config=_config(airframe), initial_offset=PAPER_INITIAL_ERROR, on_tick=on_tick,
+                 preflight_window_s=0.0, **kw)  # fmt: skip
+    return result, seen
 
 
 @pytest.mark.parametrize("name", ["ardupilot", "px4"])
 def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(airframe, gains, name):
     profile = PROFILE[name]
     with running_sitl(_sitl(name, PARAMS[name])) as (server, _):
-        loop, modes = _fly(server, profile, gains, airframe, DURATION_S)
+        result, seen = _fly(server, profile, gains, airframe, DURATION_S)
         armed = server.vehicle.armed
-    m = loop.record().metrics()
+    m = result.record.metrics()
     assert m.transient_s <= TRANSIENT_MAX_S
     assert m.steady_max_error_m < STEADY_MAX_ERROR_M
-    assert profile.setpoint_custom_mode in modes  # the heartbeat showed the setpoint mode
-    assert SETPOINT_MODE_TEXT[name] in loop.link.statustexts
-    assert loop.state == DONE and not armed  # landed in the profile's land mode, disarmed
-    assert loop.adapter.thrust_scale == pytest.approx(1.0, abs=FLOAT32_TOL)
+    assert profile.setpoint_custom_mode in seen["modes"]  # the heartbeat showed the setpoint mode
+    assert SETPOINT_MODE_TEXT[name] in seen["statustexts"]
+    assert result.state == FlightState.DONE and not armed  # landed in its land mode, disarmed
+    assert seen["thrust_scale"] == pytest.approx(1.0, abs=FLOAT32_TOL)
 
 
 def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_not_track(
@@ -112,9 +120,9 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
         with pytest.raises(UserError, match="preflight failed"):
             _fly(server, ARDUPILOT, gains, airframe, FORCED_S)
         assert not server.vehicle.armed and server.vehicle.mode.name == "STABILIZE"
-        loop, modes = _fly(server, ARDUPILOT, gains, airframe, FORCED_S, force=True)
-    assert ARDUPILOT.setpoint_custom_mode in modes
-    flown = loop.record()
+        result, seen = _fly(server, ARDUPILOT, gains, airframe, FORCED_S, force=True)
+    assert ARDUPILOT.setpoint_custom_mode in seen["modes"]
+    flown = result.record
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
     assert np.max(err) > NOT_TRACKING_M
     assert flown.metrics().transient_s is None  # never settled within 1 cm
@@ -122,13 +130,13 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
 
 def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airframe, gains):
     no_prestream = dataclasses.replace(PX4, prestream_s=0.0)
-    spiral = lambda start: parse_trajectory("spiral", start_ned_m=start)  # noqa: E731
+    startup = _config(airframe).startup
     with running_sitl(_sitl("px4", {})) as (server, _):
         link = VehicleLink(_url(server), no_prestream)
         link.open()
         try:
             with pytest.raises(CommandFailed, match="DENIED"):
-                FlightLoop(link, gains, spiral, _config(airframe)).start()
+                start_vehicle(link, gains, startup)
             assert PRESTREAM_REFUSAL in link.statustexts
             assert server.vehicle.mode.name == "MANUAL"
         finally:
@@ -136,36 +144,38 @@ def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airf
         link = VehicleLink(_url(server), PX4)
         link.open()
         try:
-            loop = FlightLoop(link, gains, spiral, _config(airframe))
+            loop = FlightLoop(link, Autopilot(gains, "spiral"), _config(airframe))
             loop.start()
             assert server.vehicle.mode.name == "OFFBOARD"
-            assert loop.run(0.5, WALL_BOUND_S) == "tracking"
+            assert loop.run(0.5, WALL_BOUND_S) == FlightState.TRACKING
             loop.finish()
+            loop.close()
         finally:
             link.close()
 
 
 def test_thrust_maps_our_hover_onto_the_vehicles_and_clips(gains):
     model_hover = float(gains.trim_u[3])
-    adapter = SetpointAdapter(PX4, "attitude", thrust_scale(0.35, model_hover))
+    adapter = SetpointAdapter(PX4, "attitude", gains.input_row, thrust_scale(0.35, model_hover))
     sp = adapter.setpoint(gains.trim_u, 0.0)
     assert sp.values[3] == pytest.approx(0.35)
     assert adapter.setpoint([0, 0, 0, 1.0], 0.0).values[3] == 1.0  # clipped, never > 1
     assert thrust_scale(None, model_hover) == 1.0
 
 
-def test_ardupilot_yaw_goes_into_the_quaternion_and_px4_uses_the_rate(airframe):
-    gain = fc_yaw_gain(airframe)
+def test_ardupilot_yaw_goes_into_the_quaternion_and_px4_uses_the_rate(airframe, gains):
+    gain, rows = _yaw_gain(airframe), gains.input_row
     yaw_rate, heading = 0.1, 0.3
-    ap = SetpointAdapter(ARDUPILOT, "attitude", 1.0, gain).setpoint([0, 0, yaw_rate, 0.4], heading)
+    ardupilot = SetpointAdapter(ARDUPILOT, "attitude", rows, 1.0, gain)
+    ap = ardupilot.setpoint([0, 0, yaw_rate, 0.4], heading)
     back = from_attitude_target(_wire(encode(ap, (1, 1))))
     assert back.yaw_rad == pytest.approx(heading + yaw_rate / gain, abs=FLOAT32_TOL)
     # The controller's yaw loop, k·(target − heading), turns at the commanded rate.
     assert gain * (back.yaw_rad - heading) == pytest.approx(yaw_rate, rel=1e-5)
-    px4 = SetpointAdapter(PX4, "attitude").setpoint([0, 0, yaw_rate, 0.4], heading)
+    px4 = SetpointAdapter(PX4, "attitude", rows).setpoint([0, 0, yaw_rate, 0.4], heading)
     back = from_attitude_target(_wire(encode(px4, (1, 1))))
     assert back.yaw_rad is None and back.values[2] == pytest.approx(yaw_rate, abs=FLOAT32_TOL)
-    big = SetpointAdapter(ARDUPILOT, "attitude", 1.0, gain).setpoint([0, 0, 100.0, 0.4], 0.0)
+    big = ardupilot.setpoint([0, 0, 100.0, 0.4], 0.0)
     assert big.heading_rad == pytest.approx(0.5)  # lead clipped
 
 

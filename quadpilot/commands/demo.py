@@ -11,6 +11,7 @@ flight.tlog and sitl.log.  Same trajectory, integrator, interface, noise and
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -18,7 +19,7 @@ import subprocess
 import sys
 import time
 
-from quadpilot.commands.simulate import add_flight_arguments
+from quadpilot.commands.common import add_flight_arguments, add_noise_arguments
 
 HELP = "fly the descending spiral over MAVLink against the built-in SITL (lockstep) and plot it"
 CLEARANCE_M = 2.0  # lowest point of the trajectory above the ground
@@ -29,7 +30,8 @@ _LISTENING = re.compile(r"listening on 127\.0\.0\.1:(\d+)")
 
 
 def add_arguments(p) -> None:
-    add_flight_arguments(p)
+    add_flight_arguments(p, duration_help="seconds of flight time to track")
+    add_noise_arguments(p, "in the SITL's sensors and its wind")
     p.add_argument("--out", default=os.path.join("out", "demo"), metavar="DIR",
                    help="output directory (default: out/demo)")  # fmt: skip
 
@@ -38,16 +40,16 @@ def start_height_m(trajectory_spec: str, duration_s: float) -> float:
     """Height (m, up) at which the trajectory's lowest point is CLEARANCE_M above ground."""
     import numpy as np
 
-    from quadpilot.commands.simulate import parse_reference
+    from quadpilot.reference.spec import parse_trajectory
 
-    traj = parse_reference(trajectory_spec, (0.0, 0.0, 0.0))
+    traj = parse_trajectory(trajectory_spec, start_ned_m=(0.0, 0.0, 0.0))
     lowest_down_m = max(float(traj.position_ned_m(t)[2]) for t in np.linspace(0, duration_s, 301))
     return max(lowest_down_m, 0.0) + CLEARANCE_M
 
 
 def start_sitl(args, height_m: float, log_path: str) -> tuple[subprocess.Popen, int]:
     """The SITL subprocess and its UDP port (read from its log)."""
-    from quadpilot.cli import UserError
+    from quadpilot.errors import UserError
 
     cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--clock", "lockstep",
            "--start", "hover", "--start-ned", f"0,0,{-height_m:g}", "--seed", str(args.seed),
@@ -97,38 +99,39 @@ def _progress(duration_s: float):
 
 
 def run(args) -> int:
-    from quadpilot.closedloop import PAPER_INITIAL_ERROR
-    from quadpilot.commands.fly import flight_exit_code, fly, report_flight
-    from quadpilot.commands.report import write_plots
-    from quadpilot.commands.simulate import load_design
-    from quadpilot.link.profiles import SITL
-    from quadpilot.loop import LoopConfig
+    from quadpilot.commands.fly import report, tune_process
+    from quadpilot.designs import load_design
+    from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
+    from quadpilot.flight import fly
+    from quadpilot.plots import write_plots
 
     wall0 = time.monotonic()
-    _, gains = load_design(args)
+    _, gains = load_design(
+        args.airframe, args.gains, interface=args.interface, n_integrators=args.integrators
+    )
     height_m = start_height_m(args.trajectory, args.duration)
     os.makedirs(args.out, exist_ok=True)
     what = f"{args.interface} interface, {args.integrators} integrators, {args.duration:g} s"
     print(f"demo: SITL in lockstep, {args.trajectory} from {height_m:g} m, {what}", file=sys.stderr)
     proc, port = start_sitl(args, height_m, os.path.join(args.out, "sitl.log"))
+    tune_process()
     try:
-        loop = fly(
-            f"udpout:127.0.0.1:{port}", SITL, gains, args.trajectory,
-            duration_s=args.duration, log_dir=args.out,
-            config=LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR)),
+        result = fly(
+            f"udpout:127.0.0.1:{port}", gains, args.trajectory, vehicle="sitl",
+            duration_s=args.duration, log_dir=args.out, initial_offset=PAPER_INITIAL_ERROR,
             on_tick=None if args.json else _progress(args.duration),
         )  # fmt: skip
     finally:
         stop_sitl(proc)
-    metrics = report_flight(loop, args, f"{args.interface} {args.integrators}-int over MAVLink")
-    paths = write_plots(loop.record(), args.out)
+    status = report(result, args, f"{args.interface} {args.integrators}-int over MAVLink")
+    paths = write_plots(result.record, args.out)
     summary = {
-        "metrics": metrics,
+        "metrics": result.record.metrics(settle_s=args.settle).to_dict(),
         "interface": args.interface, "integrators": args.integrators,
         "trajectory": args.trajectory, "duration_s": args.duration, "noise": args.noise,
-        "seed": args.seed, "start_height_m": height_m, "final_state": loop.state,
-        "transitions": [vars(tr) for tr in loop.transitions],
-        "setpoints_sent": loop.setpoints_sent, "wall_s": time.monotonic() - wall0,
+        "seed": args.seed, "start_height_m": height_m, "final_state": str(result.state),
+        "transitions": [dataclasses.asdict(tr) for tr in result.transitions],
+        "setpoints_sent": result.setpoints_sent, "wall_s": time.monotonic() - wall0,
     }  # fmt: skip
     paths.append(os.path.join(args.out, "metrics.json"))
     with open(paths[-1], "w") as f:
@@ -136,4 +139,4 @@ def run(args) -> int:
     if not args.json:
         for path in paths:
             print(f"wrote {path}")
-    return flight_exit_code(loop)
+    return status

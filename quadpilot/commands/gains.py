@@ -42,46 +42,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write only the gain files, not the Markdown/PNG reports")  # fmt: skip
 
 
-def designs(args) -> list[tuple[str, int, bool, str]]:
-    """(interface, integrators, heading, model) of every design the options ask for."""
-    from quadpilot.design.pipeline import DESIGN_MODEL
-
-    interfaces = ("direct", "attitude") if args.interface == "all" else (args.interface,)
-    ints = (0, 1, 2) if args.integrators == "all" else (int(args.integrators),)
-    out = []
-    for itf in interfaces:
-        default = DESIGN_MODEL[itf]
-        for n in ints:
-            if args.model in ("default", "all"):
-                if args.heading in ("no", "all"):
-                    out.append((itf, n, False, default))
-                if args.heading in ("yes", "all") and n == 2:
-                    out.append((itf, n, True, default))
-            if args.model in ("paper", "all") and default != "reduced" and args.heading != "yes":
-                out.append((itf, n, False, "reduced"))
-    return out
-
-
 def run(args) -> int:
     import numpy as np
 
-    from quadpilot.cli import UserError
     from quadpilot.design.pipeline import DEFAULT_LOOP_RATE_HZ, design_gains, design_name
     from quadpilot.design.report import write_report
+    from quadpilot.designs import design_specs
+    from quadpilot.errors import UserError
     from quadpilot.gainfile import GainFileError, load_gains, save_gains
-    from quadpilot.model.airframe import AirframeError, load_airframe
+    from quadpilot.model.airframe import load_airframe
 
     rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
     if not (rate > 0 and np.isfinite(rate)):
         raise UserError(f"--loop-rate must be a positive number of Hz, got {args.loop_rate}")
-    try:
-        airframe = load_airframe(args.airframe)
-    except AirframeError as exc:
-        raise UserError(str(exc)) from None
+    airframe = load_airframe(args.airframe)
     if not args.check:
         args.out.mkdir(parents=True, exist_ok=True)
     failures = 0
-    for itf, n, heading, model in designs(args):
+    specs = design_specs(args.interface, args.integrators, args.heading, args.model)
+    for itf, n, heading, model in specs:
         name = design_name(itf, n, heading, model)
         path = args.out / f"{name}.json"
         gains = design_gains(

@@ -12,7 +12,7 @@ import argparse
 import math
 from pathlib import Path
 
-from quadpilot.cli import UserError
+from quadpilot.errors import UserError
 
 HELP = "fly the five basic motions from trim; write one PNG per motion and motions.json"
 

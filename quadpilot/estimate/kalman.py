@@ -8,24 +8,33 @@ feedthrough D (rotor spin-up seen by the gyro) is removed from the
 measurement with the input the rotors are actually following.
 
 The measurement update is filterpy's (K = PHᵀ(HPHᵀ + R)⁻¹, x += K(z - Hx),
-Joseph-form P), split in time so the flight loop's message-in → setpoint-out
-path holds only the state step: the gain depends on the prior covariance
-alone, so ``predict`` prepares it for the measurement set the last tick saw,
-and the covariance step of an update runs at the next ``predict`` (after the
-setpoint is out) or before the next update.  ``predict`` also prepares the
-update's affine form for that set, x⁺ = c + K z with c = x⁻ − K ŷ (ŷ the
-predicted output), so a tick's update is one product.
-``tests/test_estimator.py`` checks the split against ``KalmanFilter.update``.
+Joseph-form P) and the prediction filterpy's (x = Φx + Γu, P = α²ΦPΦᵀ + Q),
+split in time so the message-in → setpoint-out path holds only the state
+steps: the gain depends on the prior covariance alone, so every covariance
+step runs in ``catch_up``, after the setpoint is out, which also prepares the
+update's affine form for the measurement set the last tick saw,
+x⁺ = c + K z with c = x⁻ − K ŷ (ŷ the predicted output), so a tick's update
+is one product.  ``tests/test_estimator.py`` checks the split against
+``KalmanFilter.predict`` and ``KalmanFilter.update``.
 """
 
 from __future__ import annotations
 
 import math
+from types import MappingProxyType
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from quadpilot.gainfile import Gains
+
+# The paper's initial estimation error (Section 4): 1 cm, 0.1 m/s, 1 °/s, 1°; also the
+# filter's default initial standard deviation.
+PAPER_INITIAL_ERROR = MappingProxyType({
+    "X": 0.01, "Y": 0.01, "Z": 0.01, "u": 0.1, "v": 0.1, "w": 0.1,
+    "P": math.radians(1.0), "Q": math.radians(1.0), "R": math.radians(1.0),
+    "phi": math.radians(1.0), "theta": math.radians(1.0),
+})  # fmt: skip
 
 
 class MeasurementRejected(ValueError):
@@ -62,12 +71,13 @@ class StateEstimator:
         self._eye = np.eye(n)
         self._prepared: dict[tuple[str, ...], tuple] = {}  # _prepare's, for the current x⁻, P
         self._pending = None  # (K, H, R) of an update whose covariance step is due
+        self._covariance_due = False  # a predict whose covariance step is due
         self._expected: tuple[str, ...] | None = None  # the last update's outputs
         self.rejected = 0
 
     def reset(self, x16: np.ndarray) -> None:
         """Start the estimate at a full 16-state vector (e.g. hover with an offset)."""
-        self.kf.x = (np.asarray(x16, float)[list(self.gains.state_indices)] - self._trim_x).copy()
+        self.kf.x = np.asarray(x16, float)[list(self.gains.state_indices)] - self._trim_x
         self._prepared.clear()
 
     @property
@@ -81,19 +91,27 @@ class StateEstimator:
         return self.kf.x[self._position_rows] + self._trim_position
 
     def predict(self, u_abs: np.ndarray) -> None:
-        """Advance one tick with the input (interface units) applied over it.
-
-        Also finishes the last update's covariance step and prepares the
-        update for the set of outputs the last tick measured: work kept off
-        the update's path.
-        """
-        self._finish_update()
+        """x⁻ = Φ x⁺ + Γ (u − u_trim): advance the estimate one tick with the input
+        (interface units) applied over it.  The covariance step waits for ``catch_up``."""
         du = np.asarray(u_abs, float) - self._trim_u
-        self.kf.predict(u=du)
+        self.kf.x = self.kf.F @ self.kf.x + self.kf.B @ du
         self._u_held = du
+        self._covariance_due = True
         self._prepared.clear()
-        if self._expected is not None:
-            self._prepare(self._expected)
+
+    def catch_up(self) -> None:
+        """The covariance work the last update and predict left, off the tick's path:
+        the update's P step, then filterpy's P⁻ = α² Φ P Φᵀ + Q, then the gain and
+        affine form of the update the last tick's measurements make likely next.
+        An update that finds it not done runs it first, so results never depend
+        on whether it was called."""
+        self._finish_update()
+        if self._covariance_due:
+            F = self.kf.F
+            self.kf.P = self.kf._alpha_sq * (F @ self.kf.P @ F.T) + self.kf.Q
+            self._covariance_due = False
+            if self._expected is not None:
+                self._prepare(self._expected)
 
     def update(self, values: dict[str, float]) -> None:
         """Fuse measured outputs by name (absolute values, SI units)."""
@@ -106,7 +124,7 @@ class StateEstimator:
             raise MeasurementRejected(f"non-finite measurement: {values}")
         key = tuple(values)
         z = np.fromiter(values.values(), float, len(key))
-        self._finish_update()  # a second update in one tick starts from the first's P
+        self.catch_up()  # a second update in one tick starts from the first's P
         K, c, y_pred, H, R = self._prepare(key)
         if "psi" in values:  # heading innovation taken on the circle
             i = key.index("psi")

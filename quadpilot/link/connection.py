@@ -22,6 +22,7 @@ import select
 import struct
 import time
 
+from quadpilot.errors import UserError
 from quadpilot.link.profiles import VehicleProfile
 from quadpilot.link.wire import mavlink, mavutil
 
@@ -44,7 +45,7 @@ def message_id(name: str) -> int:
     return getattr(M, f"MAVLINK_MSG_ID_{name}")
 
 
-class LinkError(Exception):
+class LinkError(UserError):
     """The link cannot do what was asked; the message names the URL or command."""
 
 
@@ -290,10 +291,14 @@ class VehicleLink:
 
     # -- commands ---------------------------------------------------------------
 
+    def send_command(self, command: int, *params: float, confirmation: int = 0) -> None:
+        """COMMAND_LONG to the vehicle, without waiting: its COMMAND_ACK comes in ``poll``."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.send(M.MAVLink_command_long_message(*self.vehicle_id, command, confirmation, *p))
+
     def command(self, command: int, *params: float, timeout_s=DEFAULT_COMMAND_TIMEOUT_S):
         """COMMAND_LONG to the vehicle; its COMMAND_ACK, or ``CommandFailed``."""
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(*self.vehicle_id, command, 0, *p))
+        self.send_command(command, *params)
         deadline = time.monotonic() + timeout_s
         name = M.enums["MAV_CMD"][command].name if command in M.enums["MAV_CMD"] else command
         while True:
@@ -320,21 +325,28 @@ class VehicleLink:
         self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name))
 
     def arm(self) -> None:
+        """Arm; the accepted ACK counts as armed until a later heartbeat says otherwise
+        (one sent before the ACK may still be the latest)."""
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self._set_armed(True)
 
     def disarm(self, force: bool = False) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM_MAGIC if force else 0)
+        self._set_armed(False)
+
+    def _set_armed(self, armed: bool) -> None:
+        if self.status is not None:
+            self.status = dataclasses.replace(self.status, armed=armed)
 
     def enter_setpoint_mode(self) -> None:
         """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...)."""
         self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.setpoint_mode)
 
-    def land(self) -> None:
-        """The profile's land mode (DO_SET_MODE), or NAV_LAND where it has none."""
+    def land_command(self) -> tuple[int, tuple[float, ...]]:
+        """(command, params) of landing: the profile's land mode, or NAV_LAND if it has none."""
         if self.profile.land_mode is None:
-            self.command(M.MAV_CMD_NAV_LAND)
-        else:
-            self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.land_mode)
+            return M.MAV_CMD_NAV_LAND, ()
+        return M.MAV_CMD_DO_SET_MODE, tuple(self.profile.land_mode)
 
     def wait_for(self, name: str, timeout_s: float, request: bool = False):
         """The next message ``name`` (others kept for ``poll``), or ``LinkError``.

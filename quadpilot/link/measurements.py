@@ -14,15 +14,13 @@ counted per reason in ``rejected``.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
-from types import MappingProxyType
 
 import numpy as np
 
+from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
 from quadpilot.model.frames import rotation_ned_frd
 
-ATTITUDE, POSITION, VELOCITY = "attitude", "vision_position", "body_velocity"
 VELOCITY_SOURCES = ("ODOMETRY", "VISION_SPEED_ESTIMATE")
 MAV_FRAME_BODY_FRD = 12
 DEFAULT_MAX_AGE_S = 0.5
@@ -34,18 +32,6 @@ class Rejected(ValueError):
     def __init__(self, reason: str, text: str):
         super().__init__(text)
         self.reason = reason
-
-
-@dataclasses.dataclass(frozen=True)
-class Measurement:
-    """Named values (SI, NED/FRD) of one message, stamped with the sender's time."""
-
-    kind: str  # ATTITUDE | POSITION | VELOCITY
-    time_s: float
-    values: MappingProxyType  # name -> float, names from quadpilot.model.state
-
-    def __post_init__(self):
-        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
 
 
 class MeasurementDecoder:

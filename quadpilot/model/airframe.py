@@ -18,12 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from quadpilot.errors import UserError
+
 GRAVITY_M_S2 = 9.80665
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 DEFAULT_AIRFRAME = "hummingbird"
 
 
-class AirframeError(ValueError):
+class AirframeError(UserError, ValueError):
     """An airframe file that is missing, malformed or physically impossible."""
 
 

@@ -24,8 +24,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from quadpilot.errors import UserError
 
-class TrajectoryError(ValueError):
+
+class TrajectoryError(UserError, ValueError):
     """A bad trajectory spec, parameter or file; the message is one line a user can act on."""
 
 

@@ -1,0 +1,127 @@
+"""Flags and output shared by several commands: one definition each.
+
+Argument types give one-line errors (argparse turns ``ArgumentTypeError``
+into ``quadpilot CMD: error: ...``, status 2); ``print_metrics`` is the one
+way a command prints tracking metrics, as a table or as one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from quadpilot.reference.spec import TRAJECTORY_HELP
+
+
+def positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return value
+
+
+def non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def ids(text: str) -> tuple[int, int]:
+    """SYSID,COMPID as two ints (system 1..255, component 0..255)."""
+    try:
+        sysid, compid = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SYSID,COMPID, got {text!r}") from None
+    if not (1 <= sysid <= 255 and 0 <= compid <= 255):
+        raise argparse.ArgumentTypeError(f"ids {text!r}: system 1..255, component 0..255")
+    return sysid, compid
+
+
+def add_design_arguments(p: argparse.ArgumentParser) -> None:
+    """Which design flies: interface, integrators, airframe, gain file."""
+    p.add_argument("--integrators", type=int, choices=(0, 1, 2), default=2,
+                   help="servo integrators (default: 2, the double integrator)")  # fmt: skip
+    p.add_argument("--interface", choices=("direct", "attitude"), default="direct",
+                   help="direct pilot commands (the paper's) or attitude setpoints")  # fmt: skip
+    p.add_argument("--airframe", help="airframe TOML file (default: the shipped Hummingbird)")
+    p.add_argument("--gains", metavar="FILE",
+                   help="gain file to fly (default: designed now for the airframe)")  # fmt: skip
+
+
+def add_flight_arguments(p: argparse.ArgumentParser, duration_help: str) -> None:
+    """Options shared by every command that flies a trajectory."""
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = TRAJECTORY_HELP
+    p.add_argument("--trajectory", default="spiral", metavar="SPEC",
+                   help="reference trajectory (default: spiral; kinds below)")  # fmt: skip
+    add_design_arguments(p)
+    p.add_argument("--duration", type=positive, default=30.0, metavar="S",
+                   help=f"{duration_help} (default: 30)")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    add_settle_argument(p)
+
+
+def add_noise_arguments(p: argparse.ArgumentParser, where: str) -> None:
+    p.add_argument("--noise", choices=("none", "paper"), default="none",
+                   help=f"paper: sensor errors and gusts as white noise, {where}")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
+
+
+def add_settle_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--settle", type=non_negative, default=None, metavar="S",
+                   help="start the steady window S seconds in, instead of after the "
+                        "transient (use with --noise, where the error may never stay "
+                        "below 1 cm)")  # fmt: skip
+
+
+def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl") -> None:
+    """Where the vehicle is and who it is (fly, preflight)."""
+    from quadpilot.link.profiles import KNOWN_VEHICLES
+
+    p.add_argument("--connect", required=True, metavar="URL",
+                   help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, "
+                        "tcp:HOST:PORT or a serial device DEV,BAUD")  # fmt: skip
+    shown = vehicle_default or "from its heartbeat"
+    p.add_argument("--vehicle", choices=KNOWN_VEHICLES, default=vehicle_default,
+                   help=f"flight stack on the other end (default: {shown})")  # fmt: skip
+    p.add_argument("--vehicle-id", type=ids, default=(1, 1), metavar="SYS,COMP",
+                   help="the vehicle's system and component id (default: 1,1)")  # fmt: skip
+    p.add_argument("--vision-id", type=ids, metavar="SYS,COMP",
+                   help="the vision source's ids (default: the vehicle's)")  # fmt: skip
+
+
+def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
+    from quadpilot.preflight import DEFAULT_WINDOW_S
+
+    p.add_argument(flag, type=non_negative, default=DEFAULT_WINDOW_S, metavar="S",
+                   help="seconds of the vehicle's clock to sample the streams; 0 skips "
+                        f"them (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
+
+
+def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:
+    """The metrics table (and the failsafe transitions), or exactly one JSON object."""
+    from quadpilot.metrics import format_table
+
+    if as_json:
+        json.dump(metrics.to_dict(), sys.stdout)
+        sys.stdout.write("\n")
+        return
+    print(format_table({name: metrics}))
+    for tr in transitions:
+        print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
+
+
+def print_checks(checks) -> None:
+    """The preflight table, on stderr (stdout is for the verdict and metrics)."""
+    from quadpilot.preflight import format_table
+
+    print(format_table(checks), file=sys.stderr)

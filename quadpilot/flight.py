@@ -1,0 +1,105 @@
+"""Fly a trajectory on a MAVLink vehicle: the companion-computer job as one call.
+
+``fly`` connects (a pymavlink connection string), waits for the vehicle's
+heartbeat, runs the preflight checks (``quadpilot.preflight``) and refuses
+to arm if one fails unless ``force``, then runs ``FlightLoop`` — start-up
+the vehicle profile's way, the autopilot step at the gain file's rate — for
+``duration_s`` of flight time, lands and waits for the disarm, also when the
+flight is interrupted (Ctrl-C) or start-up fails after arming.  It returns a
+``FlightResult``; what the user can fix is raised as a ``UserError``
+subclass naming the URL, the check or the step.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+
+from quadpilot.autopilot import Autopilot, SupervisorLimits
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
+from quadpilot.errors import UserError
+from quadpilot.gainfile import Gains
+from quadpilot.link.connection import VehicleLink
+from quadpilot.link.profiles import PROFILES, VehicleProfile
+from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
+from quadpilot.preflight import Check, all_passed, run_preflight
+from quadpilot.reference.base import Trajectory
+from quadpilot.reference.spec import parse_trajectory
+
+
+class PreflightFailed(UserError):
+    """A preflight check failed and the flight was not forced: nothing was armed."""
+
+    def __init__(self, checks: list[Check]):
+        failed = ", ".join(c.name for c in checks if c.passed is False)
+        super().__init__(f"preflight failed ({failed}): not arming; fix the vehicle or force it")
+        self.checks = checks
+
+
+def profile_named(vehicle: str | VehicleProfile) -> VehicleProfile:
+    """A vehicle profile by name ("sitl", "ardupilot", "px4"), or the profile itself."""
+    if isinstance(vehicle, VehicleProfile):
+        return vehicle
+    if vehicle not in PROFILES:
+        raise UserError(f"vehicle {vehicle!r}: unknown (one of: {', '.join(PROFILES)})")
+    return PROFILES[vehicle]
+
+
+def fly(
+    url: str,
+    gains: Gains,
+    trajectory: Trajectory | str,
+    *,
+    duration_s: float,
+    vehicle: str | VehicleProfile = "sitl",
+    log_dir: str | None = None,
+    limits: SupervisorLimits = DEFAULT_LIMITS,
+    config: LoopConfig | None = None,
+    initial_offset: Mapping[str, float] | None = None,
+    vehicle_id: tuple[int, int] = (1, 1),
+    vision_id: tuple[int, int] | None = None,
+    preflight_window_s: float | None = None,
+    on_preflight: Callable[[list[Check]], None] | None = None,
+    force: bool = False,
+    busy_poll: bool = False,
+    on_tick: Callable[[FlightLoop], None] | None = None,
+) -> FlightResult:
+    """Connect, preflight, fly ``trajectory`` for ``duration_s`` of flight time, land.
+
+    ``preflight_window_s`` None skips the preflight (the demo's own SITL);
+    ``on_preflight`` receives the checks (e.g. to print their table).  With
+    ``log_dir``, DIR/flight.tlog holds every MAVLink packet and DIR/flight.csv
+    one row per tick.
+    """
+    profile = profile_named(vehicle)
+    config = config or LoopConfig()
+    if isinstance(trajectory, str):
+        parse_trajectory(trajectory, start_ned_m=(0.0, 0.0, 0.0))  # a bad spec fails here
+    tlog = csv_path = None
+    if log_dir:
+        os.makedirs(log_dir, exist_ok=True)
+        tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
+    link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
+                       busy_poll=busy_poll)  # fmt: skip
+    loop = None
+    try:
+        link.open()
+        if preflight_window_s is not None:
+            checks = run_preflight(link, gains, vehicle=profile.name, limits=limits,
+                                   startup=config.startup, window_s=preflight_window_s)  # fmt: skip
+            if on_preflight is not None:
+                on_preflight(checks)
+            if not all_passed(checks) and not force:
+                raise PreflightFailed(checks)
+        autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
+        loop = FlightLoop(link, autopilot, config, csv_path=csv_path, on_tick=on_tick)
+        try:
+            loop.start()
+            loop.run(duration_s)
+        finally:  # also on Ctrl-C or a start-up error after arming: land and disarm
+            loop.finish()
+        return loop.result()
+    finally:
+        if loop is not None:
+            loop.close()
+        link.close()

@@ -1,0 +1,120 @@
+"""Bringing a vehicle from "connected" to "flying our setpoints", the profile's way.
+
+``start_vehicle`` runs the procedure a vehicle profile (``link.profiles``)
+prescribes, in this order: the streams the loop needs (and off the ones it
+does not), the thrust factor from the vehicle's hover parameter and — for a
+stack that flies the quaternion's yaw — its yaw angle gain, ArduPilot's EKF
+origin and the wait for LOCAL_POSITION_NED, then arming and the setpoint
+mode in the profile's order, with PX4's pre-stream of level hover setpoints
+before OFFBOARD.  Last it requests one sample of each stream, so tick 0 has
+every measurement even where the vehicle's clock waits for our first
+setpoint (SITL lockstep).  It returns the ``SetpointAdapter`` the flight's
+setpoints go through.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from quadpilot.errors import UserError
+from quadpilot.gainfile import Gains
+from quadpilot.link.adapter import SetpointAdapter
+from quadpilot.link.connection import VehicleLink
+from quadpilot.link.profiles import thrust_scale
+from quadpilot.link.setpoints import encode
+
+YAW_GAIN_TIMEOUT_S = 1.0  # a vehicle without the parameter does not answer
+
+
+class StartupError(UserError):
+    """The vehicle did not get through start-up; the message names the step."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StartupConfig:
+    """Start-up choices; each default lives here."""
+
+    velocity_source: str = "ODOMETRY"
+    vision_rate_hz: float | None = None  # None: the loop rate
+    position_timeout_s: float = 30.0  # wall seconds for the vehicle's position estimate
+    prestream_timeout_s: float = 5.0  # wall seconds the pre-stream may take beyond its length
+    # The controller's yaw angle gain where the vehicle has no parameter for it
+    # (the SITL: the airframe's emulated attitude loop, ``model.inputs.fc_yaw_gain``).
+    yaw_gain_1_s: float | None = None
+
+
+def needed_streams(dt_s: float, config: StartupConfig) -> dict[str, float]:
+    """Message name -> rate (Hz) the loop needs: ATTITUDE ticks it, vision feeds the filter."""
+    loop_hz = 1.0 / dt_s
+    vision_hz = config.vision_rate_hz or loop_hz
+    return {"ATTITUDE": loop_hz, "VISION_POSITION_ESTIMATE": vision_hz,
+            config.velocity_source: vision_hz}  # fmt: skip
+
+
+def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> SetpointAdapter:
+    """The profile's start-up procedure on an open link; the flight's setpoint adapter."""
+    profile = link.profile
+    adapter = SetpointAdapter(profile, gains.interface, gains.input_row)
+    needed = needed_streams(gains.dt_s, config)
+    for name in profile.unused_streams:
+        if name not in needed:
+            link.set_message_rate(name, 0.0)
+    for name, rate in needed.items():
+        link.set_message_rate(name, rate)
+    adapter.thrust_scale = _thrust_scale(link, gains)
+    if profile.yaw_from_quaternion and gains.interface != "direct":
+        gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)
+        adapter.yaw_gain_1_s = gain or config.yaw_gain_1_s
+        if not adapter.yaw_gain_1_s:
+            raise StartupError(f"{profile.name}: no {profile.yaw_gain_param} from the vehicle "
+                               "and no yaw gain configured")  # fmt: skip
+    if profile.needs_origin:
+        link.set_origin()
+        link.wait_for("LOCAL_POSITION_NED", config.position_timeout_s, request=True)
+    if profile.arm_before_mode:
+        link.arm()
+        if profile.prestream_s > 0:
+            _prestream(link, gains, adapter, profile.prestream_s, config.prestream_timeout_s)
+        link.enter_setpoint_mode()
+    else:
+        link.enter_setpoint_mode()
+        link.arm()
+    for name in reversed(needed):  # ATTITUDE last: it is tick 0
+        link.request_message(name)
+    return adapter
+
+
+def _thrust_scale(link: VehicleLink, gains: Gains) -> float:
+    """Our hover thrust -> the vehicle's, from its hover parameter (see link.profiles)."""
+    param = link.profile.hover_param
+    if param is None or gains.interface == "direct":
+        return 1.0
+    hover = link.read_param(param)
+    if hover is None or not 0.0 < hover < 1.0:
+        raise StartupError(f"vehicle hover thrust {param} = {hover}: need a value in (0, 1)")
+    return thrust_scale(hover, float(gains.trim_u[gains.input_row["thrust"]]))
+
+
+def _prestream(link, gains, adapter, duration_s: float, extra_s: float) -> None:
+    """Answer each ATTITUDE with a level hover setpoint for ``duration_s`` of vehicle time.
+
+    The ATTITUDE that ends it stays unanswered, so a lockstep vehicle
+    waits while the mode switch is asked for.
+    """
+    deadline = time.monotonic() + duration_s + extra_s
+    first_s = None
+    link.request_message("ATTITUDE")  # a first tick to answer (a lockstep clock waits)
+    while time.monotonic() < deadline:
+        for msg in link.poll(gains.dt_s * 5):
+            if msg.get_type() != "ATTITUDE":
+                continue
+            t_s = msg.time_boot_ms * 1e-3
+            first_s = t_s if first_s is None else first_s
+            if t_s - first_s >= duration_s:
+                return
+            sp = adapter.setpoint(gains.trim_u, msg.yaw)
+            link.send(encode(sp, link.target(), int(t_s * 1e6)))
+        link.keepalive()
+    raise StartupError(f"pre-stream: {duration_s:g} s of ATTITUDE did not arrive "
+                       f"within {duration_s + extra_s:g} wall s")  # fmt: skip
