@@ -24,7 +24,6 @@ from quadpilot.design.reduce import (
 )
 from quadpilot.gainfile import GainFileError, GainFileMismatch, load_gains, save_gains
 from quadpilot.model import state as S
-from quadpilot.model.airframe import load_airframe
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
 
@@ -32,11 +31,6 @@ RICCATI_RTOL = 1e-9
 JACOBIAN_AGREEMENT = 1e-5  # two step sizes, relative to the largest entry
 FREQ_MATCH_RTOL = 0.02  # reduced vs full frequency response below 2 rad/s
 RAMP_ERROR_M = 1e-6  # "zero" steady ramp error on the linear model
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module")

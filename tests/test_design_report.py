@@ -12,18 +12,12 @@ from quadpilot.commands import gains as gains_command
 from quadpilot.design.pipeline import design_gains, design_name
 from quadpilot.design.report import analyse, write_report
 from quadpilot.designs import design_specs
-from quadpilot.model.airframe import load_airframe
 
 POLE_RTOL = 1e-3  # poles are printed to 4 significant digits
 FINAL_VALUE_TOL = 0.02  # a settled step ends within the ±2 % band
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MAX_PNG_PIXELS = 1200  # "small": dpi 80 figures stay below this width and height
 DESIGN = "direct-2int"
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module")

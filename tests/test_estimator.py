@@ -8,9 +8,7 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
-from quadpilot.gainfile import load_gains
 from quadpilot.model import state as S
-from quadpilot.model.airframe import load_airframe
 
 TICKS = 60
 SEED = 3
@@ -22,8 +20,8 @@ ATTITUDE = ("P", "Q", "R")
 
 
 @pytest.fixture(scope="module", params=["direct-2int", "attitude-2int-heading"])
-def gains(request):
-    return load_gains(f"gains/{request.param}.json", airframe_hash=load_airframe().content_hash())
+def gains(request, committed_gains):
+    return committed_gains(request.param)
 
 
 def _reference(gains, est):

@@ -14,14 +14,10 @@ from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits
 from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
 from quadpilot.closedloop import simulate_closed_loop
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
-from quadpilot.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
 from quadpilot.loop import FlightLoop
-from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
-from sitl.config import SitlConfig
-from sitl.testing import running_sitl
 from sitl.wire import codec
 from sitl.wire import mavlink as M
 
@@ -30,7 +26,6 @@ TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
 AGREE_M = 0.002  # MAVLink flight vs in-process simulation (issue 6)
 AGREE_TRANSIENT_S = 0.02  # two ticks
-START_Z_M = -3.0
 WALL_BOUND_S = 120.0
 DROPOUT_AT_S = 2.0
 LOSS_AFTER_TICKS = 100
@@ -45,20 +40,8 @@ def _url(address):
     return f"udpout:{host}:{port}"
 
 
-def _sitl(**params):
-    return SitlConfig(
-        connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
-        start_ned_m=(0.0, 0.0, START_Z_M), params=params,
-    )  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
-
-
-def _gains(airframe, interface):
-    return load_gains(f"gains/{interface}-2int.json", airframe_hash=airframe.content_hash())
+def _gains(committed_gains, interface):
+    return committed_gains(f"{interface}-2int")
 
 
 def _autopilot(gains, limits=DEFAULT_LIMITS):
@@ -73,9 +56,9 @@ def _loop(url, gains, limits=DEFAULT_LIMITS, on_tick=None):
     return link, loop
 
 
-def _fly(gains, duration_s, on_tick=None, **params):
-    with running_sitl(_sitl(**params)) as (server, _):
-        link, loop = _loop(_url(server.address), gains, on_tick=on_tick)
+def _fly(lockstep_sitl, gains, duration_s, on_tick=None, **params):
+    with lockstep_sitl(**params) as (_, _, url):
+        link, loop = _loop(url, gains, on_tick=on_tick)
         try:
             loop.run(duration_s, WALL_BOUND_S)
             loop.finish()
@@ -85,9 +68,11 @@ def _fly(gains, duration_s, on_tick=None, **params):
 
 
 @pytest.mark.parametrize("interface", ["direct", "attitude"])
-def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, interface):
-    gains = _gains(airframe, interface)
-    _, loop = _fly(gains, DURATION_S)
+def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(
+    committed_gains, lockstep_sitl, airframe, interface
+):
+    gains = _gains(committed_gains, interface)
+    _, loop = _fly(lockstep_sitl, gains, DURATION_S)
     flown = loop.record()
     m = flown.metrics()
     spiral = parse_trajectory("spiral", start_ned_m=(0.0, 0.0, 0.0))
@@ -109,10 +94,10 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     assert loop.tracked_to_end and loop.result().end_reason is None
 
 
-def test_vision_dropout_holds_then_lands_and_disarms(airframe):
-    gains = _gains(airframe, "direct")
-    with running_sitl(_sitl()) as (server, client):
-        link, loop = _loop(_url(server.address), gains)
+def test_vision_dropout_holds_then_lands_and_disarms(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "direct")
+    with lockstep_sitl() as (server, client, url):
+        link, loop = _loop(url, gains)
         try:
             loop.run(DROPOUT_AT_S, WALL_BOUND_S)
             client.send(M.MAVLink_param_set_message(1, 1, b"VIS_DROP_PCT", 100.0, 9))
@@ -142,12 +127,12 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe):
     assert not loop.tracked_to_end and "no vision" in loop.result().end_reason
 
 
-def test_estimate_outside_the_box_lands_and_disarms(airframe):
+def test_estimate_outside_the_box_lands_and_disarms(committed_gains, lockstep_sitl):
     """The spiral leaves a 0.2 m box within seconds: land, then done when disarmed."""
     box_m = 0.2
     limits = SupervisorLimits(box_half_m=box_m)
-    with running_sitl(_sitl()) as (server, _):
-        link, loop = _loop(_url(server.address), _gains(airframe, "direct"), limits)
+    with lockstep_sitl() as (server, _, url):
+        link, loop = _loop(url, _gains(committed_gains, "direct"), limits)
         try:
             state = loop.run(DURATION_S, WALL_BOUND_S)
         finally:
@@ -214,8 +199,8 @@ class _Proxy:
                     self.loop_side.sendto(data, self.loop_address)
 
 
-def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
-    gains = _gains(airframe, "attitude")
+def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "attitude")
     seen = {"attitude": 0}
 
     def drop(msg_id):
@@ -226,7 +211,7 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
 
     params = {"LOCKSTEP_WAIT_S": 0.002, "FS_LAND_DELAY_S": 0.2, "LAND_SPEED_M_S": 2.0}
     limits = SupervisorLimits(attitude_timeout_s=0.2)
-    with running_sitl(_sitl(**params)) as (server, _), _Proxy(server.address, drop) as proxy:
+    with lockstep_sitl(**params) as (server, _, _), _Proxy(server.address, drop) as proxy:
         link = VehicleLink(proxy.url, SITL)
         link.open(heartbeat_timeout_s=10.0)
         try:
@@ -244,8 +229,8 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
     assert state == FlightState.DONE and not armed  # the SITL's failsafe landed, disarmed it
 
 
-def test_bad_traffic_changes_nothing_and_is_counted(airframe):
-    gains = _gains(airframe, "direct")
+def test_bad_traffic_changes_nothing_and_is_counted(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "direct")
     rng = np.random.default_rng(SEED)
     own, foreign = codec(1, 1), codec(7, 1)
     injector = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -272,8 +257,8 @@ def test_bad_traffic_changes_nothing_and_is_counted(airframe):
             sent[key] += n
 
     try:
-        clean_link, clean = _fly(gains, SHORT_S)
-        link, dirty = _fly(gains, SHORT_S, on_tick=inject)
+        clean_link, clean = _fly(lockstep_sitl, gains, SHORT_S)
+        link, dirty = _fly(lockstep_sitl, gains, SHORT_S, on_tick=inject)
     finally:
         injector.close()
     a, b = clean.record(), dirty.record()

@@ -15,17 +15,11 @@ from quadpilot.design.noise_budget import (
     noise_budget,
 )
 from quadpilot.design.pipeline import design_gains
-from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
 
 MONTE_CARLO_STEPS = 60_000  # 600 s at 100 Hz
 MONTE_CARLO_REL = 0.06  # twice the spread (±3 %) seen over seeds 0-2 for these designs
 NONLINEAR_REL = 0.3  # the nonlinear, sometimes saturated flight vs the linear floor
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module", params=[(2, "direct"), (1, "direct"), (2, "attitude")])

@@ -5,10 +5,8 @@ is made to fail by one wrong setting, with the exact fix in its row."""
 import pytest
 
 from quadpilot.cli import main
-from quadpilot.gainfile import load_gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
-from quadpilot.model.airframe import load_airframe
 from quadpilot.preflight import all_passed, run_preflight
 from sitl.config import SitlConfig
 from sitl.testing import running_sitl
@@ -23,8 +21,8 @@ ANY_STACK = SITL.__class__(**{**SITL.__dict__, "autopilot": None})
 
 
 @pytest.fixture(scope="module")
-def gains():
-    return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
+def gains(committed_gains):
+    return committed_gains("attitude-2int")
 
 
 def _preflight(gains, personality, params, vehicle=None, window_s=WINDOW_S, gain_file=None):
@@ -86,10 +84,10 @@ def test_hover_thrust_far_from_the_model_fails(gains, param):
     assert checks[param].fix.startswith(f"set {param} to the measured hover thrust")
 
 
-def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(gains):
+def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(committed_gains, gains):
     checks = _preflight(gains, "px4", {}, vehicle="ardupilot", window_s=0.0)
     assert _failed(checks) == {"autopilot": "--vehicle px4"}
-    direct = load_gains("gains/direct-2int.json", airframe_hash=load_airframe().content_hash())
+    direct = committed_gains("direct-2int")
     checks = _preflight(gains, "ardupilot", ARDUPILOT_READY, window_s=0.0, gain_file=direct)
     assert _failed(checks) == {"autopilot": "a gain file for attitude"}
 

@@ -13,19 +13,15 @@ from quadpilot.autopilot import Autopilot, FlightState
 from quadpilot.errors import UserError
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
 from quadpilot.flight import fly
-from quadpilot.gainfile import load_gains
 from quadpilot.link.adapter import SetpointAdapter
 from quadpilot.link.connection import CommandFailed, VehicleLink
 from quadpilot.link.profiles import ARDUPILOT, PX4, SITL, px4_custom_mode, thrust_scale
 from quadpilot.link.setpoints import encode
 from quadpilot.link.startup import StartupConfig, start_vehicle
 from quadpilot.loop import FlightLoop, LoopConfig
-from quadpilot.model.airframe import load_airframe
 from quadpilot.model.inputs import attitude_loop_params
 from quadpilot.preflight import run_preflight
-from sitl.config import SitlConfig
 from sitl.setpoints import from_attitude_target
-from sitl.testing import running_sitl
 from sitl.wire import codec
 
 DURATION_S = 30.0
@@ -33,7 +29,6 @@ FORCED_S = 6.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
 NOT_TRACKING_M = 0.5  # a climb-rate reading of thrust: the error grows past this
-START_Z_M = -3.0
 WALL_BOUND_S = 120.0
 FLOAT32_TOL = 1e-6
 ARDUPILOT_VISION = {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 0,
@@ -46,25 +41,8 @@ PRESTREAM_REFUSAL = "OFFBOARD: need >2 Hz setpoints for >1 s"
 
 
 @pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
-
-
-@pytest.fixture(scope="module")
-def gains(airframe):
-    return load_gains("gains/attitude-2int.json", airframe_hash=airframe.content_hash())
-
-
-def _sitl(personality, params):
-    return SitlConfig(
-        connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
-        start_ned_m=(0.0, 0.0, START_Z_M), personality=personality, params=params,
-    )  # fmt: skip
-
-
-def _url(server):
-    host, port = server.address
-    return f"udpout:{host}:{port}"
+def gains(committed_gains):
+    return committed_gains("attitude-2int")
 
 
 def _yaw_gain(airframe):
@@ -75,24 +53,26 @@ def _config(airframe):
     return LoopConfig(startup=StartupConfig(yaw_gain_1_s=_yaw_gain(airframe)))
 
 
-def _fly(server, profile, gains, airframe, duration_s, **kw):
+def _fly(url, profile, gains, airframe, duration_s, **kw):
     seen = {"modes": set()}
 
     def on_tick(loop):
         seen["modes"].add(loop.link.status.custom_mode)
         seen["statustexts"], seen["thrust_scale"] = loop.link.statustexts, loop.adapter.thrust_scale
 
-    result = fly(_url(server), gains, "spiral", vehicle=profile, duration_s=duration_s,
+    result = fly(url, gains, "spiral", vehicle=profile, duration_s=duration_s,
                  config=_config(airframe), initial_offset=PAPER_INITIAL_ERROR, on_tick=on_tick,
                  preflight_window_s=0.0, **kw)  # fmt: skip
     return result, seen
 
 
 @pytest.mark.parametrize("name", ["ardupilot", "px4"])
-def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(airframe, gains, name):
+def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
+    airframe, gains, lockstep_sitl, name
+):
     profile = PROFILE[name]
-    with running_sitl(_sitl(name, PARAMS[name])) as (server, _):
-        result, seen = _fly(server, profile, gains, airframe, DURATION_S)
+    with lockstep_sitl(name, **PARAMS[name]) as (server, _, url):
+        result, seen = _fly(url, profile, gains, airframe, DURATION_S)
         armed = server.vehicle.armed
     m = result.record.metrics()
     assert m.transient_s <= TRANSIENT_MAX_S
@@ -104,10 +84,10 @@ def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(airframe, gains,
 
 
 def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_not_track(
-    airframe, gains
+    airframe, gains, lockstep_sitl
 ):
-    with running_sitl(_sitl("ardupilot", ARDUPILOT_VISION)) as (server, _):
-        link = VehicleLink(_url(server), ARDUPILOT)
+    with lockstep_sitl("ardupilot", **ARDUPILOT_VISION) as (server, _, url):
+        link = VehicleLink(url, ARDUPILOT)
         link.open()
         try:
             checks = {c.name: c for c in run_preflight(link, gains, vehicle="ardupilot",
@@ -118,9 +98,9 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
         assert checks["GUID_OPTIONS"].fix == "set GUID_OPTIONS 8"
         assert [n for n, c in checks.items() if c.passed is False] == ["GUID_OPTIONS"]
         with pytest.raises(UserError, match="preflight failed"):
-            _fly(server, ARDUPILOT, gains, airframe, FORCED_S)
+            _fly(url, ARDUPILOT, gains, airframe, FORCED_S)
         assert not server.vehicle.armed and server.vehicle.mode.name == "STABILIZE"
-        result, seen = _fly(server, ARDUPILOT, gains, airframe, FORCED_S, force=True)
+        result, seen = _fly(url, ARDUPILOT, gains, airframe, FORCED_S, force=True)
     assert ARDUPILOT.setpoint_custom_mode in seen["modes"]
     flown = result.record
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
@@ -128,11 +108,13 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
     assert flown.metrics().transient_s is None  # never settled within 1 cm
 
 
-def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airframe, gains):
+def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(
+    airframe, gains, lockstep_sitl
+):
     no_prestream = dataclasses.replace(PX4, prestream_s=0.0)
     startup = _config(airframe).startup
-    with running_sitl(_sitl("px4", {})) as (server, _):
-        link = VehicleLink(_url(server), no_prestream)
+    with lockstep_sitl("px4") as (server, _, url):
+        link = VehicleLink(url, no_prestream)
         link.open()
         try:
             with pytest.raises(CommandFailed, match="DENIED"):
@@ -141,7 +123,7 @@ def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(airf
             assert server.vehicle.mode.name == "MANUAL"
         finally:
             link.close()
-        link = VehicleLink(_url(server), PX4)
+        link = VehicleLink(url, PX4)
         link.open()
         try:
             loop = FlightLoop(link, Autopilot(gains, "spiral"), _config(airframe))

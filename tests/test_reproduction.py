@@ -13,7 +13,6 @@ import pytest
 from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
 from quadpilot.design.pipeline import design_gains
 from quadpilot.model import state as S
-from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
 
 DURATION_S = 30.0
@@ -30,11 +29,6 @@ ESTIMATE_SETTLE_S = 1.0
 NOISY_STABLE_RMS_M = 0.05
 ISSUE_4_RMS_M = 0.02
 MODEL_ERROR_MAX_M = 0.02
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module")

@@ -5,17 +5,15 @@ import numpy as np
 import pytest
 
 from quadpilot.control.servo import ServoLaw
-from quadpilot.gainfile import load_gains
 from quadpilot.model import state as S
-from quadpilot.model.airframe import load_airframe
 
 TICKS = 200
 SEED = 5
 
 
 @pytest.fixture(scope="module", params=["direct-2int", "direct-0int", "attitude-2int-heading"])
-def gains(request):
-    return load_gains(f"gains/{request.param}.json", airframe_hash=load_airframe().content_hash())
+def gains(request, committed_gains):
+    return committed_gains(request.param)
 
 
 def test_command_follows_the_formula_through_saturation(gains):

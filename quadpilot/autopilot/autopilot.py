@@ -143,13 +143,13 @@ class Autopilot:
     ) -> Decision:
         """One control tick at step time ``t_s`` (s, any clock that the measurements share)."""
         measurements = list(measurements)
+        before = len(self.transitions)
         for m in measurements:
             self._latest.update(m.values)
             self._kinds_seen.add(m.kind)
         if self.state == FlightState.STARTING:
             self._start(t_s)
         self._t_s = self.flight_time_s(t_s)
-        before = len(self.transitions)
         # 1. update
         if self.state in FLYING:
             self._update(measurements)

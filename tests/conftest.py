@@ -1,0 +1,55 @@
+"""Fixtures shared by the test files: the shipped airframe, the committed gain
+files (found relative to the repository, not the working directory) and a
+lockstep SITL on 127.0.0.1 with its URL."""
+
+import contextlib
+from pathlib import Path
+
+import pytest
+
+from quadpilot.gainfile import load_gains
+from quadpilot.model.airframe import load_airframe
+from sitl.config import SitlConfig
+from sitl.testing import running_sitl
+
+REPO = Path(__file__).resolve().parent.parent
+GAINS_DIR = REPO / "gains"
+SITL_START_Z_M = -3.0  # hover start: high enough that no test trajectory reaches the ground
+
+
+@pytest.fixture(scope="session")
+def airframe():
+    return load_airframe()
+
+
+@pytest.fixture(scope="session")
+def committed_gains(airframe):
+    """A committed gain file by design name ("direct-2int"), checked against the airframe."""
+    cache = {}
+
+    def load(name: str):
+        if name not in cache:
+            cache[name] = load_gains(
+                GAINS_DIR / f"{name}.json", airframe_hash=airframe.content_hash()
+            )
+        return cache[name]
+
+    return load
+
+
+@pytest.fixture
+def lockstep_sitl():
+    """``with lockstep_sitl(personality="generic", **params) as (server, client, url)``:
+    a lockstep SITL hovering at SITL_START_Z_M, its client and the URL to fly it."""
+
+    @contextlib.contextmanager
+    def start(personality: str = "generic", **params):
+        config = SitlConfig(
+            connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
+            start_ned_m=(0.0, 0.0, SITL_START_Z_M), personality=personality, params=params,
+        )  # fmt: skip
+        with running_sitl(config) as (server, client):
+            host, port = server.address
+            yield server, client, f"udpout:{host}:{port}"
+
+    return start

@@ -1,0 +1,166 @@
+"""The autopilot step alone, no socket: start, every failsafe transition, the
+requests that go with them, and the pure supervisor behind them."""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadpilot.autopilot import Autopilot, FlightState, Request, SupervisorLimits, VehicleReport
+from quadpilot.autopilot.supervisor import Health, supervise
+from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
+
+S = FlightState
+DT_S = 0.01
+HOVER_Z_M = -3.0
+
+
+@pytest.fixture
+def gains(committed_gains):
+    return committed_gains("direct-2int")
+
+
+def _measurements(t_s, x_m=0.0, vision=True, velocity=True):
+    out = [Measurement(ATTITUDE, t_s, dict(phi=0.0, theta=0.0, psi=0.0, P=0.0, Q=0.0, R=0.0))]
+    if vision:
+        out.append(Measurement(POSITION, t_s, dict(X=x_m, Y=0.0, Z=HOVER_Z_M)))
+    if velocity:
+        out.append(Measurement(VELOCITY, t_s, dict(u=0.0, v=0.0, w=0.0)))
+    return out
+
+
+def _fly(autopilot, ticks, t0_s=0.0, **kw):
+    decisions = []
+    for k in range(ticks):
+        t = t0_s + k * DT_S
+        decisions.append(autopilot.step(t, _measurements(t, **kw)))
+    return decisions
+
+
+def _tracking(gains, **limits):
+    ap = Autopilot(gains, "hold", limits=SupervisorLimits(**limits))
+    _fly(ap, 10)
+    assert ap.state == S.TRACKING
+    return ap
+
+
+def _next_t_s(ap):
+    """The step time of the tick after the autopilot's latest."""
+    return ap.t0_s + ap.t_s + DT_S
+
+
+def test_waits_for_vision_then_starts_tracking_at_the_first_measurements(gains):
+    ap = Autopilot(gains, "hold")
+    d = ap.step(5.0, _measurements(5.0, vision=False))
+    assert d.state == S.STARTING and d.u is None and ap.t0_s is None
+    d = ap.step(5.01, _measurements(5.01, x_m=0.3))
+    assert d.state == S.TRACKING and d.t_s == 0.0 and d.u is not None
+    assert d.transition.old == S.STARTING and d.request is None
+    np.testing.assert_allclose(ap.start_ned_m, [0.3, 0.0, HOVER_Z_M])
+    np.testing.assert_allclose(d.reference[:3], ap.start_ned_m)  # "hold" anchored at the start
+    assert ap.step(5.02, _measurements(5.02, x_m=0.3)).t_s == pytest.approx(0.01)
+
+
+def test_vision_silent_holds_level_then_lands_then_done_when_disarmed(gains):
+    ap = _tracking(gains, vision_timeout_s=0.2, hold_s=0.5)
+    t0 = _next_t_s(ap)
+    decisions = _fly(ap, 100, t0_s=t0, vision=False)
+    states = [d.state for d in decisions]
+    hold_at = states.index(S.VISION_HOLD)
+    land_at = states.index(S.LANDING)
+    hold, land = decisions[hold_at], decisions[land_at]
+    assert "no vision" in hold.transition.reason and hold.request is None
+    assert hold.t_s - (t0 - DT_S) == pytest.approx(0.2 + DT_S, abs=1.01 * DT_S)
+    assert land.t_s - hold.t_s == pytest.approx(0.5, abs=1.01 * DT_S)
+    assert land.request == Request.LAND and "without vision" in land.transition.reason
+    assert all(d.request is None for d in decisions[land_at + 1 :])  # asked once
+    # the level hold answers every tick with a finite input
+    assert all(d.u is not None and np.all(np.isfinite(d.u)) for d in decisions[hold_at:land_at])
+    done = ap.step(2.0, [], VehicleReport(armed=False))
+    assert done.state == S.DONE and done.transition.reason == "landed: vehicle disarmed"
+
+
+def test_estimate_outside_the_box_lands(gains):
+    box_m = 0.2
+    ap = _tracking(gains, box_half_m=box_m)
+    decisions = _fly(ap, 200, t0_s=_next_t_s(ap), x_m=0.5)  # vision has jumped 0.5 m away
+    at = next(i for i, d in enumerate(decisions) if d.state == S.LANDING)
+    land = decisions[at]
+    assert at > 0
+    assert land.request == Request.LAND and f"±{box_m:g} m box" in land.transition.reason
+    assert abs(land.estimate[0] - ap.start_ned_m[0]) > box_m  # it had left the box ...
+    assert abs(decisions[at - 1].estimate[0] - ap.start_ned_m[0]) <= box_m  # ... only just
+    np.testing.assert_array_equal(land.u, gains.trim_u)  # keep-alive while the vehicle lands
+
+
+def test_a_nan_estimate_lands_and_no_nan_goes_out(gains):
+    ap = _tracking(gains)
+    ap.estimator.kf.x[0] = math.nan  # a numerical failure inside the filter
+    t = _next_t_s(ap)
+    d = ap.step(t, _measurements(t))
+    assert d.state == S.LANDING and d.request == Request.LAND
+    assert "nan m from the start" in d.transition.reason
+    assert np.all(np.isfinite(d.u))
+
+
+def test_stale_attitude_stops_setpoints_then_done_when_the_vehicle_disarms(gains):
+    ap = _tracking(gains, attitude_timeout_s=0.5)
+    t = ap.t0_s + ap.t_s  # no new tick: the last ATTITUDE's time, the stream's wall age
+    fresh = ap.step(t, [], VehicleReport(attitude_age_s=0.4))
+    assert fresh.state == S.TRACKING
+    lost = ap.step(t, [], VehicleReport(attitude_age_s=0.6))
+    assert lost.state == S.ATTITUDE_LOST and lost.request == Request.STOP and lost.u is None
+    assert "no ATTITUDE for 0.60 s" in lost.transition.reason
+    again = ap.step(t, [], VehicleReport(attitude_age_s=2.0))
+    assert again.transition is None and again.u is None
+    done = ap.step(t, [], VehicleReport(armed=False, attitude_age_s=3.0))
+    assert done.state == S.DONE and "its own failsafe" in done.transition.reason
+
+
+def test_disarmed_by_someone_else_while_tracking_ends_the_flight(gains):
+    ap = _tracking(gains)
+    t = _next_t_s(ap)
+    d = ap.step(t, _measurements(t), VehicleReport(armed=False))
+    assert d.state == S.DONE and d.u is None and "disarmed while tracking" in d.transition.reason
+    assert ap.end("flight finished") is None  # nothing left to land
+
+
+def test_end_lands_a_flying_or_starting_vehicle(gains):
+    ap = _tracking(gains)
+    tr = ap.end("flight finished")
+    assert (tr.old, tr.new) == (S.TRACKING, S.LANDING)
+    starting = Autopilot(gains, "hold")
+    assert starting.end("interrupted").new == S.LANDING
+
+
+def _health(**kw):
+    base = dict(t_s=1.0, in_state_s=1.0, vision_age_s=0.0, offset_m=0.0, attitude_age_s=0.0,
+                armed=True)  # fmt: skip
+    return Health(**{**base, **kw})
+
+
+@pytest.mark.parametrize(
+    "state, health, expected",
+    [
+        (S.TRACKING, _health(), None),
+        (S.TRACKING, _health(vision_age_s=0.51), S.VISION_HOLD),
+        (S.TRACKING, _health(offset_m=20.01), S.LANDING),
+        (S.TRACKING, _health(offset_m=math.nan), S.LANDING),
+        (S.TRACKING, _health(attitude_age_s=0.51, offset_m=math.nan), S.ATTITUDE_LOST),
+        (S.TRACKING, _health(armed=False), S.DONE),
+        (S.VISION_HOLD, _health(in_state_s=0.99, vision_age_s=5.0), None),
+        (S.VISION_HOLD, _health(in_state_s=1.0, vision_age_s=5.0), S.LANDING),
+        (S.VISION_HOLD, _health(armed=False), S.DONE),
+        (S.LANDING, _health(attitude_age_s=9.0), None),
+        (S.LANDING, _health(armed=False), S.DONE),
+        (S.ATTITUDE_LOST, _health(attitude_age_s=0.0), None),
+        (S.ATTITUDE_LOST, _health(armed=False), S.DONE),
+        (S.STARTING, _health(armed=False, attitude_age_s=9.0), None),
+        (S.DONE, _health(armed=False), None),
+    ],
+)
+def test_supervisor_transitions(state, health, expected):
+    verdict = supervise(state, health, SupervisorLimits())
+    assert (verdict[0] if verdict else None) == expected
+    if verdict:
+        assert verdict[1] and "\n" not in verdict[1]
