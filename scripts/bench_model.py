@@ -1,7 +1,7 @@
 """Benchmark the model: one dynamics evaluation, one RK4 step, and the real-time factor
 of ``Plant.advance`` at 1 kHz physics for several chunk sizes (direct and attitude).
 
-Floor (issue 2): at least 50x real time at 1 kHz physics on one core.  What
+Floor: at least 50x real time at 1 kHz physics on one core.  What
 limits small chunks is the Python -> numba call (argument unboxing, the
 PhysicsParams tuple, array allocation), not the compiled step itself; the
 "compiled loop" rows show the step's own cost.  Everything is measured in the

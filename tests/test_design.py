@@ -1,4 +1,4 @@
-"""The paper's design pipeline (issue 3): structure, Riccati solutions, servo type, gain files."""
+"""The paper's design pipeline: structure, Riccati solutions, servo type, gain files."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""Design reports (issue 3, item 9): sections, ranks, poles, step metrics, PNGs, CLI wiring."""
+"""Design reports: sections, ranks, poles, step metrics, PNGs, CLI wiring."""
 
 import argparse
 import dataclasses
@@ -60,7 +60,7 @@ def test_report_has_sections_and_provenance(written, gains):
 
 def test_weight_table_in_human_units(written, gains):
     md = _section(written[2], "Weights")
-    assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s (issue 4)
+    assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s
     assert "| eta1..4 | 1000 RPM |" in md  # its design model keeps the rotor speeds
     assert "(weighted as ±50 RPM)" in md
     assert "| u v w | 0.5 m/s | 4 |" in md
@@ -71,7 +71,7 @@ def test_weight_table_in_human_units(written, gains):
 
 def test_rank_lines_full_deficient_reduced_complete(written):
     md = _section(written[2], "Controllability and observability")
-    # direct-2int keeps the rotor speeds: 15 states (issue 4)
+    # direct-2int keeps the rotor speeds: 15 states
     assert "reduced model: controllable rank 15/15, observable rank 15/15" in md
     full = re.search(r"16-state model: controllable rank (\d+)/16, observable rank (\d+)/16", md)
     assert full is not None

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from quadpilot.model import state as S
 from quadpilot.model.airframe import GRAVITY_M_S2, load_airframe
-from quadpilot.model.dynamics import N_DISTURBANCES, PhysicsParams, f, state_derivative
+from quadpilot.model.dynamics import N_DISTURBANCES, PhysicsParams, state_derivative
 from quadpilot.model.frames import (
     euler_from_quaternion,
     quaternion_from_euler,
@@ -296,15 +296,6 @@ def test_hover_jacobian_matches_the_analytic_terms(case):
     fd, index_out, direction, expected = hover_jacobian_cases()[case]
     assert expected != 0.0
     assert math.isclose(fd(index_out, direction), expected, rel_tol=FD_RTOL)
-
-
-def test_f_is_time_invariant_and_matches_the_kernel():
-    x, u = HOVER.x.copy(), PLANT.direct.motor_commands(HOVER.u)
-    x[S.RATE] = [0.1, -0.2, 0.3]
-    np.testing.assert_array_equal(f(0.0, x, u, PLANT.physics), f(5.0, x, u, PLANT.physics))
-    np.testing.assert_array_equal(
-        f(0.0, x, u, PLANT.physics), state_derivative(x, u, NO_DISTURBANCE, PLANT.physics)
-    )
 
 
 def test_disturbance_adds_to_the_body_accelerations():

@@ -24,7 +24,7 @@ from sitl.wire import mavlink as M
 DURATION_S = 30.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
-AGREE_M = 0.002  # MAVLink flight vs in-process simulation (issue 6)
+AGREE_M = 0.002  # MAVLink flight vs in-process simulation
 AGREE_TRANSIENT_S = 0.02  # two ticks
 WALL_BOUND_S = 120.0
 DROPOUT_AT_S = 2.0

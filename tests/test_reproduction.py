@@ -1,4 +1,4 @@
-"""The paper's Fig. 3-4 on the nonlinear model, and beyond it (issue 4).
+"""The paper's Fig. 3-4 on the nonlinear model, and beyond it.
 
 Every flight: default descending spiral, hover start, integrators at zero,
 filter started with the paper's initial error, 1 ms physics, 100 Hz loop.
@@ -23,11 +23,11 @@ WORSE_FACTOR = 10.0  # 0/1 integrators vs the double integrator
 TILT_LIMIT_DEG = 5.0
 SPEED_LIMIT_M_S = 0.5
 ESTIMATE_SETTLE_S = 1.0
-# Issue 4: steady rms <= 0.02 m under the paper's noise (60 s, settle 5 s).  The
-# direct design keeping the rotor states (pipeline.TUNED) measures 1.46-1.64 cm
-# over seeds 0-4 (was 3.1-3.9 cm); NOISY_STABLE_RMS_M only checks stability.
+# The 2 cm goal: steady rms <= 0.02 m under the paper's noise (60 s, settle 5 s); the
+# direct design keeping the rotor states (pipeline.TUNED) measures 1.46-1.64 cm over
+# seeds 0-4.  NOISY_STABLE_RMS_M only checks stability.
 NOISY_STABLE_RMS_M = 0.05
-ISSUE_4_RMS_M = 0.02
+NOISE_GOAL_RMS_M = 0.02
 MODEL_ERROR_MAX_M = 0.02
 
 
@@ -107,7 +107,7 @@ def test_direct_design_meets_the_issue_4_noise_floor(airframe, spiral, seed):
     rec = simulate_closed_loop(
         g, spiral, duration_s=60.0, airframe=airframe, noise=NoiseSettings.paper(g, seed)
     )
-    assert rec.metrics(settle_s=5.0).steady_rms_error_m <= ISSUE_4_RMS_M
+    assert rec.metrics(settle_s=5.0).steady_rms_error_m <= NOISE_GOAL_RMS_M
 
 
 @pytest.mark.parametrize("mass, inertia", [(0.8, 0.8), (0.8, 1.2), (1.2, 0.8), (1.2, 1.2)])

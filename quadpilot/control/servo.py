@@ -54,8 +54,9 @@ def _servo_step(x_dev, reference_dev, rows, K, z, low, high, trim_u, dt_s):
 
 
 class ServoLaw:
+    """The integrators of one flight around the gain file's immutable servo gains."""
+
     def __init__(self, gains: Gains):
-        self.Kx = gains.servo.Kx  # also the level hold's attitude feedback (loop)
         self.limits = gains.servo.input_limits
         self._low = -self.limits
         self._trim_u = gains.trim_u
@@ -67,7 +68,7 @@ class ServoLaw:
         self._z = np.zeros(n + 2 * p)
         self.e_i, self.e_ii = self._z[n : n + p], self._z[n + p :]
         KI, KII = gains.servo.KI, gains.servo.KII
-        self._K = np.hstack([self.Kx, KI if KI.size else np.zeros((m, p)),
+        self._K = np.hstack([gains.servo.Kx, KI if KI.size else np.zeros((m, p)),
                              KII if KII.size else np.zeros((m, p))])  # fmt: skip
         self._dt_s = float(gains.dt_s)
         self.saturated = False

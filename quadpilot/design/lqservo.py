@@ -31,8 +31,6 @@ from scipy.linalg import expm
 from quadpilot.model import state as S
 from quadpilot.model.airframe import RPM_TO_RAD_S
 
-MAX_INTEGRATORS = 2
-
 
 @dataclasses.dataclass(frozen=True)
 class ServoWeights:

@@ -45,7 +45,7 @@ MODELS = ("reduced", "rotors")
 DESIGN_MODEL = {"direct": "rotors", "attitude": "reduced"}
 # Weights tuned on the descending spiral (see scripts/reproduce_paper.py), per
 # (interface, model).
-# * direct, rotors (issue 4): stiffer position and integrator weights lower the
+# * direct, rotors: stiffer position and integrator weights lower the
 #   noise budget, and on the 11-state model they chatter on the ±1000 RPM limits
 #   because of the motor lag it drops; keeping the rotors removes that.  The inputs
 #   are weighted as if limited to ±50 RPM (input_weight_scale 0.05; saturation stays

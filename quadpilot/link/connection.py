@@ -77,6 +77,9 @@ class VehicleStatus:
 
 
 class VehicleLink:
+    """One vehicle's MAVLink connection: what it heard (status, statustexts, counters)
+    and the commands, parameters and streams it asks for; no socket before ``open``."""
+
     def __init__(
         self,
         url: str,

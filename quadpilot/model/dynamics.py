@@ -1,4 +1,4 @@
-"""The nonlinear quadrotor model, written once: ``xdot = f(t, x, eta_cmd, params)``.
+"""The nonlinear quadrotor model, written once: ``xdot = state_derivative(x, eta_cmd, d, params)``.
 
 Bauer et al. Section 2: 6-DOF rigid body in NED/FRD, four rotors whose thrust
 and torque are quadratic in rotor speed, rotor gyroscopic torques and
@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from quadpilot.model import state as S
 from quadpilot.model.airframe import GRAVITY_M_S2, Airframe
 from quadpilot.model.frames import euler_rates, rotation_ned_frd
 
@@ -88,24 +89,24 @@ def state_derivative(
     x: np.ndarray, eta_cmd: np.ndarray, disturbance: np.ndarray, p: PhysicsParams
 ) -> np.ndarray:
     """The 16-state derivative (see the module docstring for every term)."""
-    xdot = np.empty(16)
-    u, v, w = x[7], x[8], x[9]
-    pr, qr, rr = x[10], x[11], x[12]
-    phi, theta, psi = x[13], x[14], x[15]
+    xdot = np.empty(S.N_STATES)
+    u, v, w = x[S.U], x[S.V], x[S.W]
+    pr, qr, rr = x[S.P], x[S.Q], x[S.R]
+    phi, theta, psi = x[S.PHI], x[S.THETA], x[S.PSI]
 
     # Motors: first-order lag to the saturated command.
     eta_dot = np.empty(4)
     for i in range(4):
         c = min(max(eta_cmd[i], p.rotor_speed_min_rad_s), p.rotor_speed_max_rad_s)
-        eta_dot[i] = (c - x[3 + i]) / p.motor_tau_s
-        xdot[3 + i] = eta_dot[i]
+        eta_dot[i] = (c - x[S.ETA1 + i]) / p.motor_tau_s
+        xdot[S.ETA1 + i] = eta_dot[i]
 
     force = np.zeros(3)
     torque = np.zeros(3)
     h_rotor_z = 0.0
     h_rotor_dot_z = 0.0
     for i in range(4):
-        eta = x[3 + i]
+        eta = x[S.ETA1 + i]
         rx, ry, rz = p.rotor_pos_m[i, 0], p.rotor_pos_m[i, 1], p.rotor_pos_m[i, 2]
         # Hub air velocity v + ω × r.
         vhx = u + qr * rz - rr * ry
@@ -138,9 +139,9 @@ def state_derivative(
     force[2] += mg * cf * ct
 
     # Translation in body axes: v̇ = F/m - ω × v.
-    xdot[7] = force[0] / p.mass_kg - (qr * w - rr * v) + disturbance[0]
-    xdot[8] = force[1] / p.mass_kg - (rr * u - pr * w) + disturbance[1]
-    xdot[9] = force[2] / p.mass_kg - (pr * v - qr * u) + disturbance[2]
+    xdot[S.U] = force[0] / p.mass_kg - (qr * w - rr * v) + disturbance[0]
+    xdot[S.V] = force[1] / p.mass_kg - (rr * u - pr * w) + disturbance[1]
+    xdot[S.W] = force[2] / p.mass_kg - (pr * v - qr * u) + disturbance[2]
 
     # Rotation: J ω̇ = τ - ω × (J ω + h_r) - ḣ_r.
     J = p.inertia_kg_m2
@@ -151,18 +152,18 @@ def state_derivative(
     m1 = torque[1] - (rr * hx - pr * hz)
     m2 = torque[2] - (pr * hy - qr * hx) - h_rotor_dot_z
     Ji = p.inertia_inv
-    xdot[10] = Ji[0, 0] * m0 + Ji[0, 1] * m1 + Ji[0, 2] * m2 + disturbance[3]
-    xdot[11] = Ji[1, 0] * m0 + Ji[1, 1] * m1 + Ji[1, 2] * m2 + disturbance[4]
-    xdot[12] = Ji[2, 0] * m0 + Ji[2, 1] * m1 + Ji[2, 2] * m2 + disturbance[5]
+    xdot[S.P] = Ji[0, 0] * m0 + Ji[0, 1] * m1 + Ji[0, 2] * m2 + disturbance[3]
+    xdot[S.Q] = Ji[1, 0] * m0 + Ji[1, 1] * m1 + Ji[1, 2] * m2 + disturbance[4]
+    xdot[S.R] = Ji[2, 0] * m0 + Ji[2, 1] * m1 + Ji[2, 2] * m2 + disturbance[5]
 
     # Kinematics.
     rot = rotation_ned_frd(phi, theta, psi)
     for k in range(3):
-        xdot[k] = rot[k, 0] * u + rot[k, 1] * v + rot[k, 2] * w
+        xdot[S.X + k] = rot[k, 0] * u + rot[k, 1] * v + rot[k, 2] * w
     angle_dot = euler_rates(phi, theta, pr, qr, rr)
-    xdot[13] = angle_dot[0]
-    xdot[14] = angle_dot[1]
-    xdot[15] = angle_dot[2]
+    xdot[S.PHI] = angle_dot[0]
+    xdot[S.THETA] = angle_dot[1]
+    xdot[S.PSI] = angle_dot[2]
     return xdot
 
 
@@ -176,15 +177,3 @@ def rk4_step(
     k3 = state_derivative(x + 0.5 * dt_s * k2, eta_cmd, disturbance, p)
     k4 = state_derivative(x + dt_s * k3, eta_cmd, disturbance, p)
     return x + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-def f(
-    t: float,
-    x: np.ndarray,
-    eta_cmd_rad_s: np.ndarray,
-    params: PhysicsParams,
-    disturbance: np.ndarray | None = None,
-) -> np.ndarray:
-    """xdot = f(t, x, u, params): the model is time-invariant; ``t`` is for ODE solvers."""
-    d = np.zeros(N_DISTURBANCES) if disturbance is None else np.asarray(disturbance, float)
-    return state_derivative(np.asarray(x, float), np.asarray(eta_cmd_rad_s, float), d, params)

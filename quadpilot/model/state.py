@@ -30,8 +30,6 @@ STATE_UNITS = ("m",) * 3 + ("rad/s",) * 4 + ("m/s",) * 3 + ("rad/s",) * 3 + ("ra
 
 # The paper's measured outputs y = [X Y Z, u v w, P Q R].
 OUTPUT_STATES = (X, Y, Z, U, V, W, P, Q, R)
-OUTPUT_NAMES = tuple(STATE_NAMES[i] for i in OUTPUT_STATES)
-OUTPUT_UNITS = tuple(STATE_UNITS[i] for i in OUTPUT_STATES)
 
 # Where the paper's state noise enters (G in eq. 4): u v w P Q R.
 DISTURBANCE_STATES = (U, V, W, P, Q, R)
