@@ -43,8 +43,6 @@ HOVER_RANGE = (0.1, 0.8)
 HOVER_RATIO = (0.5, 2.0)
 RATE_FRACTION = 0.8
 AGREE_DEG = 3.0
-POSITION_TIMEOUT_S = 3.0
-STREAM_WALL_EXTRA_S = 3.0
 GUID_OPTION_THRUST = 8
 EV_CTRL_POSITION = 1 | 2  # EKF2_EV_CTRL bits 0 (horizontal) and 1 (vertical position)
 _EXTNAV, _BARO, _NONE = 6, 1, 0
@@ -56,6 +54,14 @@ ARDUPILOT_VISION = {
     "EK3_SRC1_VELXY": ((_NONE, _EXTNAV), _NONE),
     "EK3_SRC1_VELZ": ((_NONE, _EXTNAV), _NONE),
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class PreflightTimeouts:
+    """How long, in wall seconds, the checks wait for what the vehicle should send."""
+
+    position_s: float = 3.0  # LOCAL_POSITION_NED after the origin
+    stream_extra_s: float = 3.0  # beyond the sampling window
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,9 +97,11 @@ def run_preflight(
     limits: SupervisorLimits = DEFAULT_LIMITS,
     startup: StartupConfig | None = None,
     window_s: float = DEFAULT_WINDOW_S,
+    timeouts: PreflightTimeouts | None = None,
 ) -> list[Check]:
     """Every check against an open link (its profile is not trusted: the heartbeat decides)."""
     startup = startup or StartupConfig()
+    timeouts = timeouts or PreflightTimeouts()
     profile = profile_for_autopilot(link.autopilot)
     checks = [_identity(link.autopilot, profile, vehicle, gains.interface)]
     if not checks[0].passed:  # the other checks would test the wrong rules
@@ -106,8 +114,8 @@ def run_preflight(
         checks.append(_hover(profile, params, float(gains.trim_u[gains.input_row["thrust"]])))
     checks += _vision_settings(profile, params)
     if profile.needs_origin:
-        checks.append(_position(link))
-    checks += _streams(link, gains.dt_s, startup, window_s)
+        checks.append(_position(link, timeouts.position_s))
+    checks += _streams(link, gains.dt_s, startup, window_s, timeouts.stream_extra_s)
     return checks
 
 
@@ -203,17 +211,19 @@ def _vision_settings(profile: VehicleProfile, params: _Params) -> list[Check]:
     return []
 
 
-def _position(link: VehicleLink) -> Check:
+def _position(link: VehicleLink, timeout_s: float) -> Check:
     try:
         link.set_origin()
-        link.wait_for("LOCAL_POSITION_NED", POSITION_TIMEOUT_S, request=True)
+        link.wait_for("LOCAL_POSITION_NED", timeout_s, request=True)
     except LinkError as exc:
         return Check("position", False, str(exc), "see the vision settings above; "
                      "the vision system must be sending")  # fmt: skip
     return Check("position", True, "origin set, LOCAL_POSITION_NED arrives")
 
 
-def _streams(link: VehicleLink, dt_s: float, config: StartupConfig, window_s: float) -> list[Check]:
+def _streams(
+    link: VehicleLink, dt_s: float, config: StartupConfig, window_s: float, extra_s: float
+) -> list[Check]:
     needed = needed_streams(dt_s, config)
     if window_s <= 0:
         return [Check(f"{name} stream", None, "window 0: not sampled") for name in needed] + [
@@ -226,7 +236,7 @@ def _streams(link: VehicleLink, dt_s: float, config: StartupConfig, window_s: fl
     rejected = {name: 0 for name in needed}
     diffs, attitude = [], None
     first_s = last_s = None
-    deadline = time.monotonic() + window_s + STREAM_WALL_EXTRA_S
+    deadline = time.monotonic() + window_s + extra_s
     while time.monotonic() < deadline and (first_s is None or last_s - first_s < window_s):
         for msg in link.poll(0.1):
             kind = msg.get_type()

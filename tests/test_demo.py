@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import GAINS_DIR
 
 from quadpilot.cli import main
 
@@ -23,7 +24,7 @@ METRIC_KEYS = {"transient_s", "steady_max_error_m", "steady_rms_error_m", "max_t
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     cmd = [sys.executable, "-m", "quadpilot", "demo", "--out", str(out),
-           "--duration", str(DURATION_S), "--gains", "gains/direct-2int.json",
+           "--duration", str(DURATION_S), "--gains", str(GAINS_DIR / "direct-2int.json"),
            "--json"]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S)
     return proc, out

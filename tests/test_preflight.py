@@ -3,11 +3,12 @@
 is made to fail by one wrong setting, with the exact fix in its row."""
 
 import pytest
+from conftest import GAINS_DIR
 
 from quadpilot.cli import main
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
-from quadpilot.preflight import all_passed, run_preflight
+from quadpilot.preflight import PreflightTimeouts, all_passed, run_preflight
 from sitl.config import SitlConfig
 from sitl.testing import running_sitl
 
@@ -16,7 +17,8 @@ ARDUPILOT_READY = {"GUID_OPTIONS": 8, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6,
                    "EK3_SRC1_VELXY": 0, "EK3_SRC1_VELZ": 0}  # fmt: skip
 STALE_LATENCY_MS = 700.0  # older than the decoder's 0.5 s once it arrives
 STALE_WINDOW_S = 1.2  # long enough for the delayed vision to arrive
-GAINS = "gains/attitude-2int.json"
+# A SITL answers at once: a missing position shows within half a second of wall time.
+QUICK = PreflightTimeouts(position_s=0.5, stream_extra_s=3.0)
 ANY_STACK = SITL.__class__(**{**SITL.__dict__, "autopilot": None})
 
 
@@ -33,7 +35,8 @@ def _preflight(gains, personality, params, vehicle=None, window_s=WINDOW_S, gain
         link = VehicleLink(f"udpout:{host}:{port}", ANY_STACK)
         link.open()
         try:
-            checks = run_preflight(link, gain_file or gains, vehicle=vehicle, window_s=window_s)
+            checks = run_preflight(link, gain_file or gains, vehicle=vehicle, window_s=window_s,
+                                   timeouts=QUICK)  # fmt: skip
         finally:
             link.close()
         armed = server.vehicle.armed
@@ -120,7 +123,8 @@ def test_command_exits_nonzero_and_prints_the_fix(capsys):
     with running_sitl(config) as (server, _):
         host, port = server.address
         code = main(["preflight", "--connect", f"udpout:{host}:{port}", "--vehicle", "ardupilot",
-                     "--gains", GAINS, "--window", str(WINDOW_S)])  # fmt: skip
+                     "--gains", str(GAINS_DIR / "attitude-2int.json"), "--window",
+                     str(WINDOW_S)])  # fmt: skip
     out = capsys.readouterr()
     assert code == 1
     assert "FAIL  GUID_OPTIONS" in out.err and "-> fix: set GUID_OPTIONS 8" in out.err
