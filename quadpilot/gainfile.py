@@ -30,6 +30,7 @@ from quadpilot.model import state as S
 
 FORMAT_VERSION = 1
 INTERFACES = ("direct", "attitude")
+_ZOH_RTOL, _ZOH_ATOL = 1e-6, 1e-9  # Φ, Γ against the hold of A, B at the file's rate
 
 
 class GainFileError(UserError, ValueError):
@@ -230,6 +231,20 @@ class Gains:
         return json.dumps(doc, indent=1, sort_keys=False) + "\n"
 
 
+_SIGNATURE = ("interface", "n_integrators", "heading", "loop_rate_hz", "state_indices",
+              "state_names", "input_names", "output_names", "tracked_names")  # fmt: skip
+
+
+def differences(a: Gains, b: Gains, *, rtol: float, atol: float) -> list[str]:
+    """What differs between two designs: signature fields and signal names exactly,
+    matrices beyond the tolerance (by their on-disk names)."""
+    fields = [f for f in _SIGNATURE if getattr(a, f) != getattr(b, f)]
+    if fields:
+        return fields  # matrices of other shapes or meanings are not comparable
+    ma, mb = a.matrices(), b.matrices()
+    return [k for k in ma if not np.allclose(ma[k], mb[k], rtol=rtol, atol=atol)]
+
+
 def save_gains(gains: Gains, path: str | Path) -> None:
     """Write atomically (temp file then rename), so a crash leaves no half file."""
     path = Path(path)
@@ -242,13 +257,82 @@ def _fail(path, what: str):
     raise GainFileError(f"gain file {path}: {what}")
 
 
+def _names_problem(g: Gains) -> str | None:
+    """Names that contradict the model: a state at another index, an input list that is
+    not the interface's, an output whose row of C measures another state."""
+    from quadpilot.model.inputs import ATTITUDE_SETPOINT_NAMES, PILOT_COMMAND_NAMES
+
+    for index, name, unit in zip(g.state_indices, g.state_names, g.state_units):
+        if not (0 <= index < S.N_STATES) or S.STATE_NAMES[index] != name:
+            return f"state {name!r} at index {index} is not the model's"
+        if S.STATE_UNITS[index] != unit:
+            return f"state {name!r} has unit {unit!r}, expected {S.STATE_UNITS[index]!r}"
+    want = PILOT_COMMAND_NAMES if g.interface == "direct" else ATTITUDE_SETPOINT_NAMES
+    if g.input_names != want:
+        return f"inputs {list(g.input_names)} are not the {g.interface} interface's {list(want)}"
+    for i, name in enumerate(g.output_names):
+        if name not in g.state_row:
+            return f"output {name!r} is not a state of the design"
+        if int(np.argmax(np.abs(g.model.C[i]))) != g.state_row[name]:
+            measured = g.state_names[int(np.argmax(np.abs(g.model.C[i])))]
+            return f"output {name!r}: its row of C measures {measured!r}"
+    heading = ("psi",) if g.heading else ()
+    if g.tracked_names != ("X", "Y", "Z") + heading:
+        return f"tracked {list(g.tracked_names)}, expected {['X', 'Y', 'Z', *heading]}"
+    return None
+
+
+def _rate_problem(g: Gains) -> str | None:
+    """Φ and Γ must be the zero-order hold of A and B at the file's loop rate."""
+    from scipy.linalg import expm
+
+    n, m = g.model.B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = g.model.A, g.model.B
+    held = expm(block * g.dt_s)
+    close = dict(rtol=_ZOH_RTOL, atol=_ZOH_ATOL)
+    if not (np.allclose(held[:n, :n], g.model.Phi, **close)
+            and np.allclose(held[:n, n:], g.model.Gamma, **close)):  # fmt: skip
+        return (f"Phi and Gamma are not A and B held for 1/{g.loop_rate_hz:g} s: "
+                "loop_rate_hz does not match the matrices")  # fmt: skip
+    return None
+
+
+def _stability_problem(g: Gains) -> str | None:
+    """The file's own discrete loops must be stable: the servo on the augmented plant
+    (the runtime's forward-Euler integrators) and the filter's error dynamics."""
+    Phi, Gamma, dt = g.model.Phi, g.model.Gamma, g.dt_s
+    n, k, r = Phi.shape[0], g.n_integrators, len(g.tracked_names)
+    na = n + k * r
+    A = np.eye(na)
+    A[:n, :n] = Phi
+    Ir = np.zeros((r, n))
+    Ir[np.arange(r), list(g.tracked_rows)] = 1.0
+    if k >= 1:
+        A[n : n + r, :n] = -dt * Ir
+    if k == 2:
+        A[n + r :, n : n + r] = dt * np.eye(r)
+    B = np.zeros((na, Gamma.shape[1]))
+    B[:n] = Gamma
+    K = np.hstack([g.servo.Kx, g.servo.KI, g.servo.KII])
+    servo = float(np.max(np.abs(np.linalg.eigvals(A - B @ K))))
+    observer = float(np.max(np.abs(np.linalg.eigvals(Phi @ (np.eye(n) - g.kalman.K @ g.model.C)))))
+    if servo >= 1.0:
+        return f"the servo loop is unstable (largest |eigenvalue| {servo:.6g} >= 1)"
+    if observer >= 1.0:
+        return f"the Kalman filter is unstable (largest |eigenvalue| {observer:.6g} >= 1)"
+    return None
+
+
 def load_gains(path: str | Path, *, airframe_hash: str | None = None, force: bool = False) -> Gains:
     """Read and validate a gain file; refuse one made for another airframe."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         _fail(path, f"cannot read: {exc.strerror}")
+    except UnicodeDecodeError as exc:
+        _fail(path, f"not UTF-8 text (byte {exc.start})")
     except json.JSONDecodeError as exc:
         _fail(path, f"not valid JSON: {exc.msg} at line {exc.lineno}")
     if not isinstance(doc, dict):
@@ -317,6 +401,10 @@ def load_gains(path: str | Path, *, airframe_hash: str | None = None, force: boo
         **fields, **groups[None], provenance=provenance,
         **{g: cls(**groups[g]) for g, cls in _GROUPS.items()},
     )  # fmt: skip
+    for check in (_names_problem, _rate_problem, _stability_problem):  # names first: the
+        problem = check(gains)  # later checks look signals up by name
+        if problem:
+            _fail(path, problem)
     if airframe_hash is not None and gains.airframe_hash != airframe_hash and not force:
         raise GainFileMismatch(
             f"gain file {path}: made for airframe {provenance.airframe_name!r} "

@@ -49,7 +49,7 @@ def run(args) -> int:
     from quadpilot.design.report import write_report
     from quadpilot.designs import design_specs
     from quadpilot.errors import UserError
-    from quadpilot.gainfile import GainFileError, load_gains, save_gains
+    from quadpilot.gainfile import GainFileError, differences, load_gains, save_gains
     from quadpilot.model.airframe import load_airframe
 
     rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
@@ -80,14 +80,9 @@ def run(args) -> int:
             print(f"DIFFERS {path}: {exc}")
             failures += 1
             continue
-        bad = [
-            k for k, v in gains.matrices().items()
-            if not np.allclose(old.matrices()[k], v, rtol=CHECK_RTOL, atol=CHECK_ATOL)
-        ]  # fmt: skip
-        if bad or old.loop_rate_hz != gains.loop_rate_hz:
-            print(
-                f"DIFFERS {path}: {', '.join(bad) or 'loop_rate_hz'} changed; run `quadpilot gains`"
-            )
+        bad = differences(old, gains, rtol=CHECK_RTOL, atol=CHECK_ATOL)
+        if bad:
+            print(f"DIFFERS {path}: {', '.join(bad)} changed; run `quadpilot gains`")
             failures += 1
         else:
             print(f"ok      {path}")
