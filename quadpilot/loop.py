@@ -135,6 +135,7 @@ class FlightLoop:
         self._last_attitude = None
         self._held_tick = None  # an ATTITUDE past ``until_s``, answered by the next run()
         self._pending: _Pending | None = None
+        self._started = False  # start-up put the vehicle in its setpoint mode
         self._names = columns_for(gains.state_names, gains.input_names, gains.tracked_names)
         self._latest: list = []
         self.meta = {
@@ -168,6 +169,7 @@ class FlightLoop:
         """The vehicle profile's start-up procedure (``link.startup``); opens the log."""
         self._csv.open()
         self.adapter = start_vehicle(self.link, self.autopilot.gains, self.config.startup)
+        self._started = True
         self._last_tick_wall = time.monotonic()
 
     # -- running ------------------------------------------------------------------
@@ -255,8 +257,16 @@ class FlightLoop:
         return dict(zip(self._names, self._latest))
 
     def _vehicle(self, attitude_age_s: float) -> VehicleReport:
-        status = self.link.status
-        return VehicleReport(armed=status is None or status.armed, attitude_age_s=attitude_age_s)
+        """What the link last heard of the vehicle; its mode counts once start-up set it."""
+        link, status = self.link, self.link.status
+        heard_s = link.heartbeat_wall_s
+        return VehicleReport(
+            armed=status is None or status.armed,
+            attitude_age_s=attitude_age_s,
+            in_setpoint_mode=(not self._started or status is None
+                              or status.custom_mode == link.profile.setpoint_custom_mode),
+            heartbeat_age_s=0.0 if heard_s is None else time.monotonic() - heard_s,
+        )  # fmt: skip
 
     # -- 1. measure ---------------------------------------------------------------
 

@@ -177,7 +177,11 @@ class FakeVehicle:
         if not ready:
             raise RuntimeError("companion did not connect")
         _, self.peer = self.sock.recvfrom(65535)
-        self.send(self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3))
+        self.send(self.heartbeat())
+
+    def heartbeat(self):
+        """Armed, in the SITL profile's OFFBOARD (custom mode 1)."""
+        return self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3)
 
     def ticks(self, rate_hz: float, n: int) -> np.ndarray:
         """Send n ticks in real time; the latency of each (s), NaN where it was missed."""
@@ -188,6 +192,8 @@ class FakeVehicle:
             t_us = round(k * period * 1e6)
             while time.perf_counter() < next_t:
                 pass
+            if k % round(rate_hz) == 0:  # 1 Hz, as a vehicle does: the loop watches it
+                self.send(self.heartbeat())
             self.send(M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0))
             zeros = [0.0] * 6
             self.send(M.MAVLink_odometry_message(

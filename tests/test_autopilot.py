@@ -125,6 +125,29 @@ def test_disarmed_by_someone_else_while_tracking_ends_the_flight(gains):
     assert ap.end("flight finished") is None  # nothing left to land
 
 
+def test_a_lost_link_back_within_the_bound_resumes_from_a_restarted_estimate(gains):
+    ap = _tracking(gains)
+    t = ap.t0_s + ap.t_s
+    assert ap.step(t, [], VehicleReport(attitude_age_s=0.6)).state == S.ATTITUDE_LOST
+    back = ap.step(t + 1.0, _measurements(t + 1.0, x_m=0.4))  # it drifted 0.4 m meanwhile
+    assert back.state == S.TRACKING and "ATTITUDE back after 1.00 s" in back.transition.reason
+    assert back.estimate[0] == pytest.approx(0.4, abs=0.01)  # from the measurement, not a jump
+    assert back.u is not None and np.all(np.isfinite(back.u))
+    t = ap.t0_s + ap.t_s
+    ap.step(t, [], VehicleReport(attitude_age_s=0.6))
+    late = ap.step(t + 3.0, _measurements(t + 3.0))
+    assert late.state == S.LANDING and late.request == Request.LAND
+
+
+def test_a_vehicle_past_the_tilt_limit_lands(gains):
+    ap = _tracking(gains)
+    t = _next_t_s(ap)
+    tipped = [Measurement(ATTITUDE, t, dict(phi=math.radians(70), theta=0.0, psi=0.0, P=0.0,
+                                            Q=0.0, R=0.0)), *_measurements(t)[1:]]  # fmt: skip
+    d = ap.step(t, tipped)
+    assert d.state == S.LANDING and "loss of control: tilt 70°" in d.transition.reason
+
+
 def test_end_lands_a_flying_or_starting_vehicle(gains):
     ap = _tracking(gains)
     tr = ap.end("flight finished")
@@ -153,8 +176,21 @@ def _health(**kw):
         (S.VISION_HOLD, _health(armed=False), S.DONE),
         (S.LANDING, _health(attitude_age_s=9.0), None),
         (S.LANDING, _health(armed=False), S.DONE),
-        (S.ATTITUDE_LOST, _health(attitude_age_s=0.0), None),
+        (S.ATTITUDE_LOST, _health(attitude_age_s=0.6), None),
+        (S.ATTITUDE_LOST, _health(attitude_age_s=0.0, in_state_s=1.9), S.TRACKING),
+        (S.ATTITUDE_LOST, _health(attitude_age_s=0.0, in_state_s=2.1), S.LANDING),
+        (S.ATTITUDE_LOST, _health(in_setpoint_mode=False), S.DONE),
+        (S.ATTITUDE_LOST, _health(attitude_age_s=9.0, heartbeat_age_s=5.1), S.DONE),
         (S.ATTITUDE_LOST, _health(armed=False), S.DONE),
+        (S.TRACKING, _health(tilt_rad=math.radians(61)), S.LANDING),
+        (S.TRACKING, _health(tilt_rad=math.nan), S.LANDING),
+        (S.VISION_HOLD, _health(rate_rad_s=math.radians(401), in_state_s=0.0), S.LANDING),
+        (S.TRACKING, _health(saturated_s=2.01), S.LANDING),
+        (S.TRACKING, _health(saturated_s=1.99, tilt_rad=math.radians(59)), None),
+        (S.TRACKING, _health(in_setpoint_mode=False), S.DONE),
+        (S.LANDING, _health(in_setpoint_mode=False), None),
+        (S.LANDING, _health(heartbeat_age_s=5.1), S.DONE),
+        (S.TRACKING, _health(heartbeat_age_s=5.1), S.DONE),
         (S.STARTING, _health(armed=False, attitude_age_s=9.0), None),
         (S.DONE, _health(armed=False), None),
     ],

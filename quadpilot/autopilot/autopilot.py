@@ -72,6 +72,8 @@ class VehicleReport:
 
     armed: bool = True
     attitude_age_s: float = 0.0  # wall seconds since the last ATTITUDE (0 on a tick)
+    in_setpoint_mode: bool = True  # its heartbeat shows the mode that flies our setpoints
+    heartbeat_age_s: float = 0.0  # wall seconds since its last heartbeat
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -106,7 +108,8 @@ class Autopilot:
         self.gains, self.limits = gains, limits
         self._trajectory_spec = trajectory
         self.trajectory = trajectory if isinstance(trajectory, Trajectory) else None
-        self.estimator = StateEstimator(gains, initial_std=dict(initial_std))
+        self._initial_std = dict(initial_std)
+        self.estimator = StateEstimator(gains, initial_std=self._initial_std)
         self.servo = ServoLaw(gains)
         self._initial_offset = dict(initial_offset or {})
         self._initial_estimate = initial_estimate
@@ -118,6 +121,7 @@ class Autopilot:
         self._t_s = 0.0
         self._since_s = 0.0
         self._last_vision_s = 0.0
+        self._saturated_since_s: float | None = None  # the servo saturated on every tick since
         self._latest: dict[str, float] = {}  # the latest value of each measured name
         self._kinds_seen: set[str] = set()
         self._outputs = frozenset(gains.output_names)
@@ -154,17 +158,31 @@ class Autopilot:
         if self.state in FLYING:
             self._update(measurements)
         # 2. supervise
+        latest = self._latest
         health = Health(
             t_s=self._t_s, in_state_s=self._t_s - self._since_s,
             vision_age_s=self._t_s - self._last_vision_s, offset_m=self._offset_m(),
             attitude_age_s=vehicle.attitude_age_s, armed=vehicle.armed,
+            tilt_rad=math.acos(max(-1.0, min(1.0, math.cos(latest.get("phi", 0.0))
+                                             * math.cos(latest.get("theta", 0.0))))),
+            rate_rad_s=max(abs(latest.get(n, 0.0)) for n in ("P", "Q", "R")),
+            saturated_s=0.0 if self._saturated_since_s is None
+            else self._t_s - self._saturated_since_s,
+            in_setpoint_mode=vehicle.in_setpoint_mode, heartbeat_age_s=vehicle.heartbeat_age_s,
         )  # fmt: skip
         verdict = supervise(self.state, health, self.limits)
         if verdict is not None:
+            if self.state == FlightState.ATTITUDE_LOST and verdict[0] == FlightState.TRACKING:
+                self._restart_estimate()
             self._enter(*verdict)
         # 3. command
         reference = self._reference_at(self._t_s)
         u = self._command(reference)
+        if self.state == FlightState.TRACKING and self.servo.saturated:
+            if self._saturated_since_s is None:
+                self._saturated_since_s = self._t_s
+        else:
+            self._saturated_since_s = None
         estimate = self.estimator.x_dev + self.gains.trim_state
         # 4. predict
         if u is not None:
@@ -210,6 +228,15 @@ class Autopilot:
             self.trajectory = parse_trajectory(self._trajectory_spec, start_ned_m=self.start_ned_m)
         self._reference[3:] = [x16[S.STATE_NAMES.index(n)] for n in self.gains.tracked_names[3:]]
         self._enter(FlightState.TRACKING, "estimate started at the first measurements", at_s=0.0)
+
+    def _restart_estimate(self) -> None:
+        """After a lost link: the estimate from the latest measurements, as at the start,
+        and the vision age counted from now; the integrators keep what they learned."""
+        x16 = self.gains.trim_x.copy()
+        for name, value in self._latest.items():
+            x16[S.STATE_NAMES.index(name)] = value
+        self.estimator.reset(x16, initial_std=self._initial_std)
+        self._last_vision_s = self._t_s
 
     def _update(self, measurements: list[Measurement]) -> None:
         for values, kinds in self._batches(measurements):

@@ -11,15 +11,24 @@ that go with a state (land, stop sending).  States:
   ``hold_s``, then LANDING;
 * LANDING — the vehicle's own land mode was asked for; DONE once it disarms;
 * ATTITUDE_LOST — no ATTITUDE for ``attitude_timeout_s`` of wall time: we stop
-  sending, so the flight controller's own setpoint-loss failsafe acts; DONE
-  once it disarms;
-* DONE — nothing more to do (landed, or disarmed by someone else).
+  sending, so the flight controller's own setpoint-loss failsafe acts.  If the
+  stream comes back within ``resume_s`` (vehicle time) we track again from a
+  restarted estimate, later we land; DONE once the vehicle disarms, or when
+  its heartbeat has been silent for ``heartbeat_timeout_s`` (it is lost);
+* DONE — nothing more to do (landed, lost, disarmed or taken over by someone else).
+
+Loss of control while flying — tilt beyond ``max_tilt_rad``, a body rate
+beyond ``max_rate_rad_s``, inputs saturated without a break for
+``max_saturated_s`` — lands; so does an estimate outside the box.  A vehicle
+that someone else disarms, or moves out of the setpoint mode, is theirs: we
+stop (DONE) and do not fight them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 
 class FlightState(enum.StrEnum):
@@ -42,6 +51,11 @@ class SupervisorLimits:
     hold_s: float = 1.0
     attitude_timeout_s: float = 0.5  # wall seconds
     box_half_m: float = 20.0  # the estimate's farthest offset from the start, any axis
+    max_tilt_rad: float = math.radians(60.0)  # measured; the servo's own limit is far below
+    max_rate_rad_s: float = math.radians(400.0)  # measured body rate, any axis
+    max_saturated_s: float = 2.0  # an input at its limit on every tick for this long
+    resume_s: float = 2.0  # an ATTITUDE stream back within this (vehicle time) resumes
+    heartbeat_timeout_s: float = 5.0  # wall seconds without the vehicle's heartbeat: lost
 
 
 DEFAULT_LIMITS = SupervisorLimits()
@@ -57,6 +71,11 @@ class Health:
     offset_m: float  # the estimate's largest offset from the start on any axis (NaN: no estimate)
     attitude_age_s: float  # wall seconds since the last ATTITUDE (0 on a tick)
     armed: bool  # what the vehicle's latest heartbeat says
+    tilt_rad: float = 0.0  # measured: the angle of body z from the vertical
+    rate_rad_s: float = 0.0  # measured: the largest body rate magnitude on any axis
+    saturated_s: float = 0.0  # how long an input has been at its limit on every tick
+    in_setpoint_mode: bool = True  # the heartbeat shows the mode that flies our setpoints
+    heartbeat_age_s: float = 0.0  # wall seconds since the vehicle's last heartbeat
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,16 +94,24 @@ def supervise(
     S, h = FlightState, health
     if state in (S.STARTING, S.DONE):
         return None
+    if h.heartbeat_age_s > limits.heartbeat_timeout_s:
+        return S.DONE, (f"no heartbeat for {h.heartbeat_age_s:.1f} s "
+                        f"(> {limits.heartbeat_timeout_s:g} s): vehicle lost")  # fmt: skip
     if state == S.LANDING:
         return (S.DONE, "landed: vehicle disarmed") if not h.armed else None
     if state == S.ATTITUDE_LOST:
-        return (S.DONE, "vehicle disarmed by its own failsafe") if not h.armed else None
+        return _attitude_lost(h, limits)
     if h.attitude_age_s > limits.attitude_timeout_s:
         return S.ATTITUDE_LOST, (f"no ATTITUDE for {h.attitude_age_s:.2f} s "
                                  f"(> {limits.attitude_timeout_s:g} s): setpoints stopped, "
                                  "the vehicle's failsafe acts")  # fmt: skip
     if not h.armed:
         return S.DONE, f"vehicle disarmed while {state} (not by us)"
+    if not h.in_setpoint_mode:
+        return S.DONE, f"vehicle left the setpoint mode while {state}: someone else flies it"
+    lost = _loss_of_control(h, limits)
+    if lost:
+        return S.LANDING, f"loss of control: {lost}: landing"
     if state == S.TRACKING:
         if not h.offset_m <= limits.box_half_m:  # a NaN estimate lands too
             return S.LANDING, (f"estimate {h.offset_m:.2f} m from the start, outside the "
@@ -95,4 +122,29 @@ def supervise(
                                    "thrust")  # fmt: skip
     elif h.in_state_s >= limits.hold_s:  # VISION_HOLD
         return S.LANDING, f"level hold {limits.hold_s:g} s without vision: landing"
+    return None
+
+
+def _attitude_lost(h: Health, limits: SupervisorLimits) -> tuple[FlightState, str] | None:
+    S = FlightState
+    if not h.armed:
+        return S.DONE, "vehicle disarmed by its own failsafe"
+    if h.attitude_age_s > limits.attitude_timeout_s:
+        return None
+    if not h.in_setpoint_mode:
+        return S.DONE, "ATTITUDE back, but the vehicle's failsafe left the setpoint mode"
+    if h.in_state_s <= limits.resume_s:
+        return S.TRACKING, f"ATTITUDE back after {h.in_state_s:.2f} s: estimate restarted"
+    return S.LANDING, (f"ATTITUDE back after {h.in_state_s:.2f} s "
+                       f"(> {limits.resume_s:g} s): landing")  # fmt: skip
+
+
+def _loss_of_control(h: Health, limits: SupervisorLimits) -> str | None:
+    if not h.tilt_rad <= limits.max_tilt_rad:  # NaN too
+        return f"tilt {math.degrees(h.tilt_rad):.0f}° > {math.degrees(limits.max_tilt_rad):g}°"
+    if not h.rate_rad_s <= limits.max_rate_rad_s:
+        return (f"body rate {math.degrees(h.rate_rad_s):.0f} °/s > "
+                f"{math.degrees(limits.max_rate_rad_s):g} °/s")  # fmt: skip
+    if h.saturated_s > limits.max_saturated_s:
+        return f"inputs saturated for {h.saturated_s:.1f} s (> {limits.max_saturated_s:g} s)"
     return None

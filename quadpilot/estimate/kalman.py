@@ -75,9 +75,13 @@ class StateEstimator:
         self._expected: tuple[str, ...] | None = None  # the last update's outputs
         self.rejected = 0
 
-    def reset(self, x16: np.ndarray) -> None:
-        """Start the estimate at a full 16-state vector (e.g. hover with an offset)."""
+    def reset(self, x16: np.ndarray, initial_std: dict[str, float] | None = None) -> None:
+        """Start the estimate at a full 16-state vector (e.g. hover with an offset), and
+        with ``initial_std`` its covariance anew; pending covariance work is dropped."""
         self.kf.x = np.asarray(x16, float)[list(self.gains.state_indices)] - self._trim_x
+        if initial_std is not None:
+            self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in self.gains.state_names])
+            self._pending, self._covariance_due = None, False
         self._prepared.clear()
 
     @property

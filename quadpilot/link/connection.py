@@ -100,6 +100,7 @@ class VehicleLink:
         self.tlog_path = tlog_path
         self.stats = LinkStats()
         self.status: VehicleStatus | None = None
+        self.heartbeat_wall_s: float | None = None  # time.monotonic() of its last heartbeat
         self.statustexts: list[str] = []
         self._conn = None
         self._tlog = None
@@ -276,6 +277,7 @@ class VehicleLink:
         self.stats.received += 1
         self._log_packet(msg.get_msgbuf())
         if kind == "HEARTBEAT" and source == self.vehicle_id:
+            self.heartbeat_wall_s = time.monotonic()
             self._autopilot = msg.autopilot
             self.status = VehicleStatus(
                 armed=bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED),
@@ -342,8 +344,13 @@ class VehicleLink:
             self.status = dataclasses.replace(self.status, armed=armed)
 
     def enter_setpoint_mode(self) -> None:
-        """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...)."""
+        """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...);
+        the accepted ACK counts as in it until a later heartbeat says otherwise."""
         self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.setpoint_mode)
+        if self.status is not None:
+            self.status = dataclasses.replace(
+                self.status, custom_mode=self.profile.setpoint_custom_mode
+            )
 
     def land_command(self) -> tuple[int, tuple[float, ...]]:
         """(command, params) of landing: the profile's land mode, or NAV_LAND if it has none."""
