@@ -22,6 +22,7 @@ from quadpilot.gainfile import Gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import PROFILES, VehicleProfile
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
+from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
 from quadpilot.reference.base import Trajectory
 from quadpilot.reference.spec import parse_trajectory
@@ -77,7 +78,7 @@ def fly(
         parse_trajectory(trajectory, start_ned_m=(0.0, 0.0, 0.0))  # a bad spec fails here
     tlog = csv_path = None
     if log_dir:
-        os.makedirs(log_dir, exist_ok=True)
+        output_dir(log_dir, "log directory")
         tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll)  # fmt: skip

@@ -120,8 +120,11 @@ class FlightLogWriter:
 
 def read_flight_log(path: str) -> FlightData:
     """A log written by ``FlightLogWriter``; ``FlightLogError`` naming what is wrong."""
+    if str(path).endswith(".tlog"):
+        raise FlightLogError(f"{path}: a MAVLink telemetry log; this reads the flight.csv "
+                             "that fly --log and demo write beside it")  # fmt: skip
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             first = f.readline()
             if not first.startswith("# "):
                 raise FlightLogError(f"{path}: first line is not '# {{json}}' metadata")
@@ -129,6 +132,8 @@ def read_flight_log(path: str) -> FlightData:
             reader = csv.reader(f)
             names = next(reader)
             rows = [r for r in reader if r]
+    except UnicodeDecodeError:
+        raise FlightLogError(f"{path}: not text, so not a flight.csv (a .tlog renamed?)") from None
     except (OSError, StopIteration, json.JSONDecodeError, csv.Error) as exc:
         raise FlightLogError(f"{path}: cannot read flight log: {exc}") from None
     for key in ("input_names", "trim_u", "input_limits"):

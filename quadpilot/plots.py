@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from quadpilot.outputs import output_dir
+
 
 def write_plots(data, out_dir: str) -> list[str]:
     """tracking_error.png and track_3d.png of a FlightData; their paths."""
@@ -15,7 +17,7 @@ def write_plots(data, out_dir: str) -> list[str]:
 
     from quadpilot.metrics import TRANSIENT_THRESHOLD_M
 
-    os.makedirs(out_dir, exist_ok=True)
+    output_dir(out_dir, "plot directory")
     t = data.columns["t_s"]
     p = data.series("meas_", "XYZ")
     ref = data.series("ref_", "XYZ")

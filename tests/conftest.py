@@ -37,19 +37,29 @@ def committed_gains(airframe):
     return load
 
 
-@pytest.fixture
-def lockstep_sitl():
-    """``with lockstep_sitl(personality="generic", **params) as (server, client, url)``:
-    a lockstep SITL hovering at SITL_START_Z_M, its client and the URL to fly it."""
-
+def _sitl_on(clock: str):
     @contextlib.contextmanager
-    def start(personality: str = "generic", **params):
+    def start(personality: str = "generic", start_z_m: float = SITL_START_Z_M, **params):
         config = SitlConfig(
-            connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
-            start_ned_m=(0.0, 0.0, SITL_START_Z_M), personality=personality, params=params,
+            connection="udpin:127.0.0.1:0", clock=clock, start="hover",
+            start_ned_m=(0.0, 0.0, start_z_m), personality=personality, params=params,
         )  # fmt: skip
         with running_sitl(config) as (server, client):
             host, port = server.address
             yield server, client, f"udpout:{host}:{port}"
 
     return start
+
+
+@pytest.fixture
+def lockstep_sitl():
+    """``with lockstep_sitl(personality="generic", **params) as (server, client, url)``:
+    a lockstep SITL hovering at SITL_START_Z_M, its client and the URL to fly it."""
+    return _sitl_on("lockstep")
+
+
+@pytest.fixture
+def realtime_sitl():
+    """As ``lockstep_sitl``, on the wall clock: start-up races, lost packets and timing
+    jitter are real."""
+    return _sitl_on("realtime")

@@ -39,3 +39,29 @@ def test_console_entry_point_runs():
         [sys.executable, "-m", "quadpilot", "--help"], capture_output=True, text=True, timeout=60
     )
     assert done.returncode == 0 and "simulate" in done.stdout
+
+
+@pytest.fixture
+def a_file(tmp_path):
+    path = tmp_path / "not-a-dir"
+    path.write_text("x")
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "argv, culprit",
+    [
+        (["demo", "--out", "{file}", "--duration", "1"], "--out"),
+        (["fly", "--connect", "udpout:127.0.0.1:9", "--log", "{file}"], "--log"),
+        (["report", "{file}.tlog"], "telemetry log"),
+        (["report", "{binary}"], "not text"),
+        (["report", "{file}"], "metadata"),
+    ],
+)
+def test_bad_paths_are_one_line_with_status_2(argv, culprit, a_file, tmp_path, capsys):
+    binary = tmp_path / "flight.csv"
+    binary.write_bytes(b"\x00\x06\x3f\xfd\xfe\xff" * 10)
+    argv = [a.format(file=a_file, binary=binary) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert culprit in err and "\n" not in err and "Traceback" not in err

@@ -108,7 +108,8 @@ def supervise(
     if not h.armed:
         return S.DONE, f"vehicle disarmed while {state} (not by us)"
     if not h.in_setpoint_mode:
-        return S.DONE, f"vehicle left the setpoint mode while {state}: someone else flies it"
+        return S.DONE, (f"vehicle left the setpoint mode while {state}: its own failsafe "
+                        "or its pilot flies it now")  # fmt: skip
     lost = _loss_of_control(h, limits)
     if lost:
         return S.LANDING, f"loss of control: {lost}: landing"

@@ -103,6 +103,7 @@ def run(args) -> int:
     from quadpilot.designs import load_design
     from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
     from quadpilot.flight import fly
+    from quadpilot.outputs import output_dir
     from quadpilot.plots import write_plots
 
     wall0 = time.monotonic()
@@ -110,7 +111,7 @@ def run(args) -> int:
         args.airframe, args.gains, interface=args.interface, n_integrators=args.integrators
     )
     height_m = start_height_m(args.trajectory, args.duration)
-    os.makedirs(args.out, exist_ok=True)
+    output_dir(args.out, "--out")
     what = f"{args.interface} interface, {args.integrators} integrators, {args.duration:g} s"
     print(f"demo: SITL in lockstep, {args.trajectory} from {height_m:g} m, {what}", file=sys.stderr)
     proc, port = start_sitl(args, height_m, os.path.join(args.out, "sitl.log"))

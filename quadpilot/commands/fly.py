@@ -99,6 +99,7 @@ def run(args) -> int:
     from quadpilot.link.startup import StartupConfig
     from quadpilot.loop import LoopConfig
     from quadpilot.model.inputs import attitude_loop_params
+    from quadpilot.outputs import output_dir
 
     profile = profile_named(args.vehicle)
     if not profile.supports(args.interface):
@@ -110,6 +111,8 @@ def run(args) -> int:
     yaw_gain_1_s = attitude_loop_params(airframe).angle_gain_1_s
     config = LoopConfig(startup=StartupConfig(yaw_gain_1_s=yaw_gain_1_s),
                         forward_vision=args.forward_vision)  # fmt: skip
+    if args.log:
+        output_dir(args.log, "--log")
     tune_process()
     result = fly(
         args.connect, gains, args.trajectory, vehicle=profile, duration_s=args.duration,

@@ -20,11 +20,13 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from quadpilot.flightlog import read_flight_log
+    from quadpilot.outputs import output_dir
     from quadpilot.plots import write_plots
 
     data = read_flight_log(args.log)
     metrics = data.metrics(settle_s=args.settle)
-    paths = write_plots(data, args.out or os.path.dirname(os.path.abspath(args.log)))
+    out = output_dir(args.out or os.path.dirname(os.path.abspath(args.log)), "--out")
+    paths = write_plots(data, out)
     name = f"{data.meta.get('interface', '?')} {data.meta.get('n_integrators', '?')}-int"
     print_metrics(name, metrics, args.json)
     if not args.json:
