@@ -28,6 +28,7 @@ from collections.abc import Iterable
 import numpy as np
 
 _MAX_DATAGRAM = 65535
+_BUFFER_BYTES = 4 << 20
 _POLL_S = 0.005
 TO_VEHICLE, TO_COMPANION = "to_vehicle", "to_companion"
 
@@ -59,6 +60,14 @@ class DirectionStats:
     duplicated: int = 0
 
 
+def loopback_socket() -> socket.socket:
+    """A loopback UDP socket whose buffer never loses what the faults did not drop."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _BUFFER_BYTES)
+    sock.bind(("127.0.0.1", 0))
+    return sock
+
+
 def message_id(data: bytes) -> int | None:
     """The message id of a MAVLink 2 (or 1) datagram's first packet, None if neither."""
     if len(data) >= 10 and data[0] == 0xFD:
@@ -85,10 +94,8 @@ class FaultProxy:
         self._rng = {TO_VEHICLE: np.random.default_rng(seeds[0]),
                      TO_COMPANION: np.random.default_rng(seeds[1])}  # fmt: skip
         self.stats = {TO_VEHICLE: DirectionStats(), TO_COMPANION: DirectionStats()}
-        self._companion_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._companion_side.bind(("127.0.0.1", 0))
-        self._vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._vehicle_side.bind(("127.0.0.1", 0))
+        self._companion_side = loopback_socket()
+        self._vehicle_side = loopback_socket()
         self._companion: tuple[str, int] | None = None
         self._queue: list[tuple[float, int, str, bytes]] = []  # (due, order, direction, data)
         self._order = 0
