@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "preflight": "quadpilot.commands.preflight",
     "demo": "quadpilot.commands.demo",
     "report": "quadpilot.commands.report",
+    "campaign": "quadpilot.commands.campaign",
 }
 
 

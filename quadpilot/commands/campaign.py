@@ -1,0 +1,91 @@
+"""Fly a robustness campaign: every combination of designs and factors in a campaign
+file, one in-process closed-loop flight each, on Dask.  Without --scheduler a
+LocalCluster of --workers processes starts on this machine (nothing to install
+or start); with --scheduler tcp://HOST:8786 the same campaign runs on an existing
+Dask cluster whose workers have quadpilot installed.
+
+Writes to --out: results.parquet (or .csv), one row per case with every factor
+and metric, saved batch by batch so an interrupted campaign loses nothing
+(--resume then flies only the missing cases); summary.md with the pass fraction
+per design, the worst cases and the `quadpilot simulate` command that reproduces
+each alone; error_vs_factors.png and passfail_map.png; designs/ (gain files of
+designs given as options); workers.json (per worker: warm-up, cases).
+The campaign file's keys are in `quadpilot/campaign/spec.py`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+
+HELP = "fly a robustness campaign (designs × factors) on Dask and summarize it"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("spec", type=Path, metavar="SPEC.toml", help="the campaign file")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: "
+                        "start a LocalCluster here)")  # fmt: skip
+    p.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="LocalCluster worker processes (default: one per core)")  # fmt: skip
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output directory (default: out/campaign-<spec name>)")  # fmt: skip
+    p.add_argument("--resume", action="store_true",
+                   help="keep the results in --out; fly only the cases missing there")  # fmt: skip
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
+                   help="results table format (default: parquet)")  # fmt: skip
+    p.add_argument("--batch-size", type=_positive_int, metavar="N",
+                   help="cases per Dask task (default: about four tasks per worker, at most 64 "
+                        "cases)")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def run(args) -> int:
+    from quadpilot.campaign.cases import shown_path
+    from quadpilot.campaign.engine import CampaignError, run_campaign
+    from quadpilot.campaign.spec import SpecError, load_spec
+    from quadpilot.campaign.summary import summarize, write_summary
+    from quadpilot.cli import UserError
+    from quadpilot.model.airframe import AirframeError
+
+    if args.scheduler and args.workers:
+        raise UserError("--workers sizes the embedded LocalCluster; it cannot go with --scheduler")
+    try:
+        spec = load_spec(args.spec)
+        out = args.out or Path("out") / f"campaign-{spec.name}"
+        done = run_campaign(
+            spec, out_dir=out, scheduler=args.scheduler, n_workers=args.workers,
+            resume=args.resume, fmt=args.format, batch_size=args.batch_size,
+            progress=not args.no_progress,
+        )  # fmt: skip
+    except (SpecError, CampaignError, AirframeError) as exc:
+        raise UserError(str(exc)) from None
+    command = ["quadpilot", "campaign", shown_path(args.spec), "--out", shown_path(out)]
+    if args.format != "parquet":
+        command += ["--format", args.format]
+    summary = write_summary(out, spec, done.designs, done.cases, done.rows, shlex.join(command))
+    if done.workers:
+        (out / "workers.json").write_text(json.dumps(done.workers, indent=1) + "\n")
+    print(
+        f"campaign {spec.name}: {len(done.cases)} cases, {done.flown} flown now "
+        f"({len(done.cases) - done.flown} already in the table) on {len(done.workers)} workers"
+    )
+    for s in summarize(spec, done.designs, done.cases, done.rows):
+        print(
+            f"  {s.design.name}: {s.passed}/{s.cases} pass ({s.pass_fraction:.1%}), {s.lost} lost"
+        )
+    print(f"table: {done.table_path}\nsummary: {summary}")
+    return 0

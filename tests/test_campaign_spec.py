@@ -1,0 +1,193 @@
+"""Campaign files, case lists, the factor mapping and the results table, without Dask."""
+
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from quadpilot.campaign.cases import generate_cases, simulate_argv
+from quadpilot.campaign.designs import resolve_designs
+from quadpilot.campaign.results import ResultStore, table_schema
+from quadpilot.campaign.runner import flight_arguments
+from quadpilot.campaign.spec import FACTORS, NOT_YET, SpecError, load_spec
+from quadpilot.closedloop import NoiseSettings
+from quadpilot.cli import build_parser
+from quadpilot.model.airframe import load_airframe
+
+GAINS = Path(__file__).resolve().parents[1] / "gains"
+SPEC = f"""
+[campaign]
+settle_s = 1.0
+draws = 3
+seed = 5
+
+[designs.ours]
+gains = "{GAINS / "direct-2int.json"}"
+[designs.paper]
+gains = "{GAINS / "direct-2int-paper.json"}"
+
+[factors]
+mass_scale = [0.9, 1.1]
+noise = ["none", "paper"]
+inertia_scale = {{ uniform = [0.8, 1.2] }}
+seed = {{ integers = [0, 9] }}
+gust_scale = 2.0
+duration_s = 2.0
+
+[thresholds]
+steady_rms_error_m = 0.02
+"""
+
+
+def write(tmp_path, text, name="spec.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def spec(tmp_path):
+    return load_spec(write(tmp_path, SPEC))
+
+
+@pytest.fixture(scope="module")
+def airframe():
+    return load_airframe()
+
+
+@pytest.mark.parametrize(
+    "edit, culprit",
+    [
+        (("[campaign]", "[campaign]\nsettle = 2"), "'settle'"),
+        (("[factors]", "[factors]\nmas_scale = 1.2"), "mas_scale"),
+        (("[thresholds]", "[thresholds]\nsteady_error = 1"), "steady_error"),
+        (("[designs.ours]", "[designs.ours]\nintegrators = 2"), "not both"),
+        (("[designs.paper]", "[designs.other]\nintegrator = 2\n[designs.paper]"), "'integrator'"),
+        (("mass_scale = [0.9, 1.1]", "mass_scale = [0.9, -1.1]"), "mass_scale"),
+        (("mass_scale = [0.9, 1.1]", "mass_scale = [0.9, 0.9]"), "mass_scale"),
+        (("noise = [", "noise = ['loud', "), "'loud'"),
+        (("duration_s = 2.0", "duration_s = 1.0"), "settle_s"),
+        (("draws = 3\n", ""), "draws"),
+        (("gust_scale = 2.0", "gust_scale = { normal = [1, 2] }"), "gust_scale"),
+        (("gust_scale = 2.0", "trajectory = 'spiral:radius=-1'"), "radius"),
+        (("[thresholds]", "[summary]\nmap = ['mass_scale', 'trajectory']\n[thresholds]"), "trajectory"),
+        (("[campaign]", "[campaigns]\n[campaign]"), "campaigns"),
+    ],
+)  # fmt: skip
+def test_bad_spec_is_one_line_naming_the_key(tmp_path, edit, culprit):
+    old, new = edit
+    assert old in SPEC
+    with pytest.raises(SpecError) as info:
+        load_spec(write(tmp_path, SPEC.replace(old, new, 1)))
+    message = str(info.value)
+    assert culprit in message and "\n" not in message and str(tmp_path) in message
+
+
+@pytest.mark.parametrize("factor", sorted(NOT_YET))
+def test_factors_the_closed_loop_lacks_are_not_supported_yet(tmp_path, factor):
+    with pytest.raises(SpecError, match=f"{factor}: not supported yet"):
+        load_spec(write(tmp_path, SPEC.replace("[factors]", f"[factors]\n{factor} = [1, 2]")))
+
+
+def test_cases_are_designs_times_grid_times_draws_with_shared_draws(spec, airframe):
+    designs = resolve_designs(spec, airframe, Path("unused"))
+    cases = generate_cases(spec, designs, airframe.content_hash())
+    assert len(cases) == 2 * 2 * 2 * 3
+    assert len({c.key for c in cases}) == len(cases)
+    for case in cases:
+        assert list(case.factors) == list(FACTORS)
+        assert 0.8 <= case.factors["inertia_scale"] <= 1.2 and 0 <= case.factors["seed"] <= 9
+        assert case.factors["gust_scale"] == 2.0 and case.factors["trajectory"] == "spiral"
+    drawn = {(c.design, c.factors["mass_scale"], c.factors["noise"]): [] for c in cases}
+    for c in cases:
+        drawn[c.design, c.factors["mass_scale"], c.factors["noise"]].append(
+            (c.factors["inertia_scale"], c.factors["seed"])
+        )
+    assert len({tuple(v) for v in drawn.values()}) == 1  # every design and grid point: same draws
+    again = generate_cases(spec, designs, airframe.content_hash())
+    assert [c.key for c in again] == [c.key for c in cases]
+
+
+def test_key_follows_the_gain_file_hash(tmp_path, airframe):
+    copy = tmp_path / "ours.json"
+    shutil.copy(GAINS / "direct-2int.json", copy)
+    text = SPEC.replace(str(GAINS / "direct-2int.json"), str(copy))
+    spec = load_spec(write(tmp_path, text))
+    before = generate_cases(spec, resolve_designs(spec, airframe, tmp_path), "af")
+    copy.write_text(copy.read_text() + "\n")  # same gains, another file
+    after = generate_cases(spec, resolve_designs(spec, airframe, tmp_path), "af")
+    ours = [i for i, c in enumerate(before) if c.design == "ours"]
+    assert all(before[i].key != after[i].key for i in ours)
+    assert all(before[i].key == after[i].key for i in range(len(before)) if i not in ours)
+
+
+def test_design_options_are_designed_into_a_gain_file_once(tmp_path, airframe):
+    text = SPEC.replace(f'gains = "{GAINS / "direct-2int-paper.json"}"', 'interface = "attitude"')
+    spec = load_spec(write(tmp_path, text))
+    first = resolve_designs(spec, airframe, tmp_path / "designs")[1]
+    assert first.gains_path == tmp_path / "designs" / "paper.json"
+    assert first.gains.interface == "attitude" and first.gains.n_integrators == 2
+    mtime = first.gains_path.stat().st_mtime_ns
+    second = resolve_designs(spec, airframe, tmp_path / "designs")[1]
+    assert second.gains_sha256 == first.gains_sha256
+    assert first.gains_path.stat().st_mtime_ns == mtime
+
+
+def test_flight_arguments_scale_gusts_and_the_airframe(spec, airframe):
+    design = resolve_designs(spec, airframe, Path("unused"))[0]
+    factors = {**{n: f.default for n, f in FACTORS.items()}, "noise": "paper", "seed": 3,
+               "gust_scale": 2.5, "mass_scale": 1.1, "inertia_scale": 0.9}  # fmt: skip
+    args = flight_arguments(factors, design.gains, airframe)
+    paper = NoiseSettings.paper(design.gains, 3)
+    assert args["noise"].seed == 3 and args["noise"].measurement_std == paper.measurement_std
+    assert args["noise"].process_std == {k: 2.5 * v for k, v in paper.process_std.items()}
+    assert math.isclose(args["airframe"].mass_kg, 1.1 * airframe.mass_kg)
+    assert math.isclose(args["airframe"].inertia_kg_m2[0][0], 0.9 * airframe.inertia_kg_m2[0][0])
+    assert args["duration_s"] == 30.0
+    assert flight_arguments({**factors, "noise": "none"}, design.gains, airframe)["noise"] is None
+
+
+def test_every_factor_flag_is_a_simulate_option():
+    parser = build_parser()
+    missing = set()
+    for factor in FACTORS.values():
+        value = repr(factor.default) if isinstance(factor.default, float) else str(factor.default)
+        try:
+            parser.parse_args(["simulate", factor.simulate_flag, value])
+        except SystemExit:
+            missing.add(factor.simulate_flag)
+    # `simulate` has no --gust-scale yet (asked of the lead); every other factor it has.
+    assert missing <= {"--gust-scale"}
+
+
+def test_simulate_argv_parses_back_to_the_same_numbers(spec, airframe):
+    design = resolve_designs(spec, airframe, Path("unused"))[0]
+    case = generate_cases(spec, [design], "af")[5]
+    argv = simulate_argv(case.factors, design, spec)
+    values = dict(zip(argv[1::2], argv[2::2]))
+    assert float(values["--inertia-scale"]) == case.factors["inertia_scale"]
+    assert float(values["--mass-scale"]) == case.factors["mass_scale"]
+    assert int(values["--seed"]) == case.factors["seed"]
+    assert float(values["--settle"]) == spec.settle_s and argv[-1] == "--json"
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_store_round_trips_rows_and_survives_a_half_written_part(tmp_path, spec, fmt):
+    schema = table_schema(spec.metrics)
+    blank = dict.fromkeys(schema.names)
+    rows = [
+        {**blank, "key": f"k{i}", "design": "ours", "mass_scale": 1.0 + i / 3, "seed": i,
+         "noise": "paper", "trajectory": "spiral:radius=1,period=20", "steady_rms_error_m": 0.1 / 3}
+        for i in range(4)
+    ]  # fmt: skip
+    rows[3]["error"] = "metrics: p_ned_m is not finite at index (12, 0)"
+    store = ResultStore(tmp_path, fmt, schema)
+    store.write_part(rows[:2])
+    store.write_part(rows[2:])
+    (tmp_path / "parts" / f".part-000003.{fmt}.tmp").write_text("half a batch")
+    reopened = ResultStore(tmp_path, fmt, schema)
+    assert sorted(reopened.rows(), key=lambda r: r["key"]) == rows
+    reopened.consolidate(["k3", "k1"])
+    assert [r["key"] for r in ResultStore(tmp_path, fmt, schema).rows()] == ["k3", "k1", "k0", "k2"]
+    assert not (tmp_path / "parts").exists()
