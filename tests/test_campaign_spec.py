@@ -11,8 +11,8 @@ from quadpilot.campaign.designs import resolve_designs
 from quadpilot.campaign.results import ResultStore, table_schema
 from quadpilot.campaign.runner import flight_arguments
 from quadpilot.campaign.spec import FACTORS, NOT_YET, SpecError, load_spec
-from quadpilot.closedloop import NoiseSettings
 from quadpilot.cli import build_parser
+from quadpilot.closedloop import NoiseSettings
 from quadpilot.model.airframe import load_airframe
 
 GAINS = Path(__file__).resolve().parents[1] / "gains"
@@ -71,7 +71,8 @@ def airframe():
         (("draws = 3\n", ""), "draws"),
         (("gust_scale = 2.0", "gust_scale = { normal = [1, 2] }"), "gust_scale"),
         (("gust_scale = 2.0", "trajectory = 'spiral:radius=-1'"), "radius"),
-        (("[thresholds]", "[summary]\nmap = ['mass_scale', 'trajectory']\n[thresholds]"), "trajectory"),
+        (("[thresholds]", "[summary]\nmap = ['mass_scale', 'duration_s']\n[thresholds]"),
+         "duration_s"),
         (("[campaign]", "[campaigns]\n[campaign]"), "campaigns"),
     ],
 )  # fmt: skip

@@ -12,14 +12,18 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import math
 import os
+import signal
+import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from quadpilot.model.airframe import load_airframe
+from quadpilot.model.airframe import Airframe, load_airframe
 
 from .cases import Case, generate_cases
 from .designs import Design, resolve_designs
@@ -79,38 +83,87 @@ def run_campaign(
     todo = [c for c in cases if c.key not in done]
     workers: dict[str, dict] = {}
     if todo:
-        gains = {d.name: d.gains for d in designs}
-        with _client(scheduler, n_workers) as client:
-            slots = sum(client.nthreads().values())
-            size = batch_size or auto_batch_size(len(todo), slots)
-            client.register_plugin(WarmUp(gains, airframe))
-            try:
-                gains_f, airframe_f = client.scatter([gains, airframe], broadcast=True, hash=False)
-                futures = [
-                    client.submit(
-                        run_batch,
-                        todo[i : i + size],
-                        gains_f,
-                        airframe_f,
-                        spec.settle_s,
-                        spec.metrics,
-                        pure=False,
-                    )  # fmt: skip
-                    for i in range(0, len(todo), size)
-                ]
-                with tqdm(
-                    total=len(todo), unit="case", desc=spec.name, disable=not progress
-                ) as bar:
-                    for _, rows in as_completed(futures, with_results=True):
-                        store.write_part(rows)
-                        bar.update(len(rows))
-                workers = client.run(worker_report)
-            finally:
-                client.unregister_worker_plugin(WarmUp.name)
+        with _client(scheduler, n_workers) as client, Fleet(client, designs, airframe) as fleet:
+            with tqdm(total=len(todo), unit="case", desc=spec.name, disable=not progress) as bar:
+
+                def save(rows: list[dict]) -> None:
+                    store.write_part(rows)
+                    bar.update(len(rows))
+
+                fleet.fly(todo, spec, batch_size=batch_size, on_rows=save)
+            workers = fleet.reports()
     table_path = store.consolidate([c.key for c in cases])
     keys = {c.key for c in cases}
     rows = {r["key"]: r for r in store.rows() if r["key"] in keys}
     return CampaignRun(cases, designs, rows, len(todo), table_path, workers)
+
+
+class Fleet:
+    """A client's workers, warmed up and holding a campaign's gains and airframe.
+
+    A context manager: entering registers ``WarmUp`` (each worker compiles the
+    kernels once) and ships the gains and airframe to every worker once;
+    leaving unregisters the plugin, so a shared cluster is left as it was.
+    """
+
+    def __init__(self, client: Client, designs: list[Design], airframe: Airframe):
+        self.client = client
+        self._gains = {d.name: d.gains for d in designs}
+        self._airframe = airframe
+
+    def __enter__(self) -> Fleet:
+        self._shipped = self.client.scatter(
+            [self._gains, self._airframe], broadcast=True, hash=False
+        )
+        self.client.register_plugin(WarmUp(self._gains, self._airframe))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.client.unregister_worker_plugin(WarmUp.name)
+
+    def fly(
+        self,
+        cases: list[Case],
+        spec: CampaignSpec,
+        *,
+        batch_size: int | None,
+        on_rows: Callable[[list[dict]], None],
+    ) -> None:
+        """Fly ``cases`` in batches; ``on_rows`` gets each batch's rows as it finishes."""
+        slots = sum(self.client.nthreads().values())
+        size = batch_size or auto_batch_size(len(cases), slots)
+        gains_f, airframe_f = self._shipped
+        futures = [
+            self.client.submit(
+                run_batch,
+                cases[i : i + size],
+                gains_f,
+                airframe_f,
+                spec.settle_s,
+                spec.metrics,
+                pure=False,
+            )  # fmt: skip
+            for i in range(0, len(cases), size)
+        ]
+        for _, rows in as_completed(futures, with_results=True):
+            on_rows(rows)
+
+    def reports(self) -> dict[str, dict]:
+        """Per worker address: runner.worker_report (warm-up, kernels, cases flown)."""
+        return self.client.run(worker_report)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Processes started inside inherit SIGINT ignored (as a shell's background jobs do)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -118,12 +171,12 @@ def _client(scheduler: str | None, n_workers: int | None):
     """A client of ``scheduler``, or of a LocalCluster of ``n_workers`` processes."""
     if scheduler is None:
         n = n_workers or os.cpu_count() or 1
-        with (
-            LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
-            ) as cluster,
-            Client(cluster) as client,
-        ):
+        with _sigint_ignored():  # Ctrl-C reaches the whole process group: only the client acts
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # a case's error reaches the client anyway
+            )  # fmt: skip
+        with cluster, Client(cluster) as client:
             yield client
         return
     try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import sys
 from pathlib import Path
 
 HELP = "fly a robustness campaign (designs × factors) on Dask and summarize it"
@@ -65,7 +66,10 @@ def run(args) -> int:
         raise UserError("--workers sizes the embedded LocalCluster; it cannot go with --scheduler")
     try:
         spec = load_spec(args.spec)
-        out = args.out or Path("out") / f"campaign-{spec.name}"
+    except SpecError as exc:
+        raise UserError(str(exc)) from None
+    out = args.out or Path("out") / f"campaign-{spec.name}"
+    try:
         done = run_campaign(
             spec, out_dir=out, scheduler=args.scheduler, n_workers=args.workers,
             resume=args.resume, fmt=args.format, batch_size=args.batch_size,
@@ -73,6 +77,10 @@ def run(args) -> int:
         )  # fmt: skip
     except (SpecError, CampaignError, AirframeError) as exc:
         raise UserError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"quadpilot campaign: finished cases are saved in {out}; --resume flies the rest",
+              file=sys.stderr)  # fmt: skip
+        raise
     command = ["quadpilot", "campaign", shown_path(args.spec), "--out", shown_path(out)]
     if args.format != "parquet":
         command += ["--format", args.format]
