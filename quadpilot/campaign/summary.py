@@ -42,7 +42,7 @@ class DesignSummary:
     design: Design
     cases: int
     passed: int
-    lost: int  # flights without metrics (diverged to non-finite states)
+    no_metrics: int  # flights whose state went non-finite
     median_error: float | None  # of spec.error_metric over the cases with metrics
     worst: list[dict]  # rows, worst first
 
@@ -64,7 +64,7 @@ def summarize(
                 design=design,
                 cases=len(mine),
                 passed=sum(passes(r, spec.thresholds) for r in mine),
-                lost=sum(r[ERROR_COLUMN] is not None for r in mine),
+                no_metrics=sum(r[ERROR_COLUMN] is not None for r in mine),
                 median_error=float(np.median(errors)) if errors else None,
                 worst=ranked[: spec.worst],
             )
@@ -107,7 +107,7 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         f"A case passes when {limits} (steady window {settle}); a flight whose state "
         "went non-finite has no metrics and fails.",
         "",
-        "| design | gain file | cases | pass | pass fraction | lost | "
+        "| design | gain file | cases | pass | pass fraction | no metrics | "
         f"median `{spec.error_metric}` |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -115,7 +115,7 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         median = "—" if s.median_error is None else f"{s.median_error:.4g}"
         lines.append(
             f"| {s.design.name} | `{shown_path(s.design.gains_path)}` | {s.cases} | {s.passed} | "
-            f"{s.pass_fraction:.1%} | {s.lost} | {median} |"
+            f"{s.pass_fraction:.1%} | {s.no_metrics} | {median} |"
         )
     lines += ["", "## Factors", "", "| factor | values |", "|---|---|"]
     lines += [f"| {name} | {text} |" for name, text in _factor_texts(spec)]

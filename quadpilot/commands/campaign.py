@@ -87,13 +87,12 @@ def run(args) -> int:
     summary = write_summary(out, spec, done.designs, done.cases, done.rows, shlex.join(command))
     if done.workers:
         (out / "workers.json").write_text(json.dumps(done.workers, indent=1) + "\n")
+    where = f" on {len(done.workers)} workers" if done.flown else ""
     print(
-        f"campaign {spec.name}: {len(done.cases)} cases, {done.flown} flown now "
-        f"({len(done.cases) - done.flown} already in the table) on {len(done.workers)} workers"
+        f"campaign {spec.name}: {len(done.cases)} cases, {done.flown} flown now{where} "
+        f"({len(done.cases) - done.flown} already in the table)"
     )
     for s in summarize(spec, done.designs, done.cases, done.rows):
-        print(
-            f"  {s.design.name}: {s.passed}/{s.cases} pass ({s.pass_fraction:.1%}), {s.lost} lost"
-        )
+        print(f"  {s.design.name}: {s.passed}/{s.cases} pass ({s.pass_fraction:.1%})")
     print(f"table: {done.table_path}\nsummary: {summary}")
     return 0
