@@ -167,57 +167,25 @@ def test_resume_after_a_kill_flies_only_the_missing_cases(tmp_path, local_run):
 def dask_cluster(tmp_path):
     """`dask scheduler` and two `dask worker` processes on 127.0.0.1; yields the address."""
     scheduler_file = tmp_path / "scheduler.json"
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "dask",
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                "0",
-                "--no-dashboard",
-                "--scheduler-file",
-                str(scheduler_file),
-            ],
-            cwd=ROOT,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-    ]
+    dask = [sys.executable, "-m", "dask"]
+    common = ["--no-dashboard", "--scheduler-file", str(scheduler_file)]
+
+    def start(*args: str) -> subprocess.Popen:
+        return subprocess.Popen(
+            [*dask, *args, *common], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+
+    procs = [start("scheduler", "--host", "127.0.0.1", "--port", "0")]
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not scheduler_file.exists():
             assert procs[0].poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
-        for _ in range(2):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        sys.executable,
-                        "-m",
-                        "dask",
-                        "worker",
-                        "--scheduler-file",
-                        str(scheduler_file),
-                        "--nthreads",
-                        "1",
-                        "--no-dashboard",
-                        "--host",
-                        "127.0.0.1",
-                    ],
-                    cwd=ROOT,
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )  # fmt: skip
-            )
+        procs += [start("worker", "--nthreads", "1", "--host", "127.0.0.1") for _ in range(2)]
         yield json.loads(scheduler_file.read_text())["address"]
     finally:
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in reversed(procs):
+        for proc in reversed(procs):  # workers first: the dask CLI's orderly stop is SIGINT
+            proc.send_signal(signal.SIGINT)
             try:
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:

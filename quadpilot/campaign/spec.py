@@ -14,7 +14,7 @@
     [designs.attitude]         # ... or design options for design_gains
     interface = "attitude"     # integrators, heading, model, loop_rate_hz also allowed
 
-    [factors]                  # every factor has a default (FACTORS)
+    [factors]                  # each factor not named here keeps its default
     mass_scale = [0.8, 1.0, 1.2]            # a list: a grid axis
     seed = { integers = [0, 999] }          # a table: one random draw per draw index
     inertia_scale = { uniform = [0.8, 1.2] }
@@ -99,22 +99,23 @@ def _trajectory(value) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Factor:
-    """One campaign factor: its default, its check, and the simulate option that sets it."""
+    """One campaign factor: its default, its check, the simulate option that sets it."""
 
     default: object
     parse: Callable[[object], object]  # the value, normalised; ValueError saying why not
     simulate_flag: str  # `quadpilot simulate` option reproducing it
+    help: str
 
 
 # The factor table: a new factor is one line here plus one in runner.flight_arguments.
 FACTORS: dict[str, Factor] = {
-    "mass_scale": Factor(1.0, _positive, "--mass-scale"),
-    "inertia_scale": Factor(1.0, _positive, "--inertia-scale"),
-    "noise": Factor("none", _noise, "--noise"),
-    "seed": Factor(0, _seed, "--seed"),
-    "gust_scale": Factor(1.0, _non_negative, "--gust-scale"),
-    "trajectory": Factor("spiral", _trajectory, "--trajectory"),
-    "duration_s": Factor(30.0, _positive, "--duration"),
+    "mass_scale": Factor(1.0, _positive, "--mass-scale", "vehicle mass / design mass"),
+    "inertia_scale": Factor(1.0, _positive, "--inertia-scale", "vehicle inertia / design inertia"),
+    "noise": Factor("none", _noise, "--noise", "'none' or 'paper' (sensor noise and gusts)"),
+    "seed": Factor(0, _seed, "--seed", "noise seed"),
+    "gust_scale": Factor(1.0, _non_negative, "--gust-scale", "multiplies the paper's gust std"),
+    "trajectory": Factor("spiral", _trajectory, "--trajectory", "a --trajectory spec"),
+    "duration_s": Factor(30.0, _positive, "--duration", "flight length, s"),
 }
 # Factors the closed loop cannot vary yet: an error, never silently ignored.
 NOT_YET = {

@@ -10,7 +10,6 @@ and metric, saved batch by batch so an interrupted campaign loses nothing
 per design, the worst cases and the `quadpilot simulate` command that reproduces
 each alone; error_vs_factors.png and passfail_map.png; designs/ (gain files of
 designs given as options); workers.json (per worker: warm-up, cases).
-The campaign file's keys are in `quadpilot/campaign/spec.py`.
 """
 
 from __future__ import annotations
@@ -20,6 +19,8 @@ import json
 import shlex
 import sys
 from pathlib import Path
+
+from quadpilot.campaign import spec as campaign_spec
 
 HELP = "fly a robustness campaign (designs × factors) on Dask and summarize it"
 
@@ -34,8 +35,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _factor_help() -> str:
+    lines = ["factors (default):"]
+    lines += [f"  {n:<14} {f.help} ({f.default!r})" for n, f in campaign_spec.FACTORS.items()]
+    return "\n".join(lines) + f"\nnot supported yet: {', '.join(campaign_spec.NOT_YET)}\n"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = campaign_spec.__doc__ + "\n" + _factor_help()
     p.add_argument("spec", type=Path, metavar="SPEC.toml", help="the campaign file")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: "
