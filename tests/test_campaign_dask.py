@@ -118,6 +118,11 @@ def test_each_case_equals_quadpilot_simulate_alone(local_run, capsys):
         assert main(argv[1:]) == 0
         alone = json.loads(capsys.readouterr().out)
         assert alone == metrics_of(row), argv
+    # And one in a process of its own, exactly as the summary prints it.
+    done = subprocess.run([sys.executable, "-m", "quadpilot", *argv[1:]],
+                          capture_output=True, text=True, timeout=CAMPAIGN_TIMEOUT_S)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == metrics_of(row)
 
 
 def test_existing_results_need_resume(local_run, capsys):
