@@ -19,8 +19,8 @@ import pytest
 
 from quadpilot.campaign.cases import simulate_command
 from quadpilot.campaign.designs import resolve_designs
-from quadpilot.campaign.spec import SCALAR_METRICS, load_spec
-from quadpilot.campaign.summary import passes
+from quadpilot.campaign.spec import FACTORS, SCALAR_METRICS, load_spec
+from quadpilot.campaign.summary import passes, severity
 from quadpilot.cli import main
 from quadpilot.model.airframe import load_airframe
 
@@ -97,11 +97,19 @@ def test_local_cluster_table_has_every_case_once(local_run):
     for w in workers.values():  # every kernel was ready before the first case
         assert w["kernels_after_warmup"] > 0 and w["kernels_now"] == w["kernels_after_warmup"]
     summary = (out / "summary.md").read_text()
+    designs = {d.name: d for d in resolve_designs(spec, load_airframe(), out / "designs")}
     for design in ("ours", "attitude"):
         mine = [r for r in rows if r["design"] == design]
         passed = sum(passes(r, spec.thresholds) for r in mine)
         assert f"| {design} | " in summary
         assert f"| {len(mine)} | {passed} | {passed / len(mine):.1%} |" in summary
+        worst = max(mine, key=lambda r: severity(r, spec.thresholds))
+        factors = {n: worst[n] for n in FACTORS}
+        section = summary.split(f"## Worst cases: {design}")[1]
+        first_command = section.split("`quadpilot simulate")[1].split("`")[0]
+        assert "quadpilot simulate" + first_command == simulate_command(
+            factors, designs[design], spec
+        )
     assert (out / "error_vs_factors.png").stat().st_size > 0
     assert (out / "passfail_map.png").stat().st_size > 0
 
@@ -111,7 +119,7 @@ def test_each_case_equals_quadpilot_simulate_alone(local_run, capsys):
     spec = load_spec(spec_path)
     designs = {d.name: d for d in resolve_designs(spec, load_airframe(), out / "designs")}
     for row in table(out):
-        factors = {n: row[n] for n in spec.fixed | spec.grid | spec.random}
+        factors = {n: row[n] for n in FACTORS}
         argv = shlex.split(simulate_command(factors, designs[row["design"]], spec))
         assert argv[:2] == ["quadpilot", "simulate"]
         capsys.readouterr()

@@ -1,5 +1,7 @@
-"""Campaign files, case lists, the factor mapping and the results table, without Dask."""
+"""Campaign files, case lists, the factor mapping, a case row and the results table,
+without Dask."""
 
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -9,8 +11,9 @@ import pytest
 from quadpilot.campaign.cases import generate_cases, simulate_argv
 from quadpilot.campaign.designs import resolve_designs
 from quadpilot.campaign.results import ResultStore, table_schema
-from quadpilot.campaign.runner import flight_arguments
+from quadpilot.campaign.runner import flight_arguments, run_case
 from quadpilot.campaign.spec import FACTORS, NOT_YET, SpecError, load_spec
+from quadpilot.campaign.summary import passes, severity
 from quadpilot.cli import build_parser
 from quadpilot.closedloop import NoiseSettings
 from quadpilot.model.airframe import load_airframe
@@ -192,3 +195,23 @@ def test_store_round_trips_rows_and_survives_a_half_written_part(tmp_path, spec,
     reopened.consolidate(["k3", "k1"])
     assert [r["key"] for r in ResultStore(tmp_path, fmt, schema).rows()] == ["k3", "k1", "k0", "k2"]
     assert not (tmp_path / "parts").exists()
+
+
+def test_a_flight_gone_non_finite_is_a_failed_row_not_a_crash(spec, airframe, monkeypatch):
+    import quadpilot.campaign.runner as runner
+
+    design = resolve_designs(spec, airframe, Path("unused"))[0]
+    case = generate_cases(spec, [design], "af")[0]
+    real = runner.simulate_closed_loop
+
+    def diverging(*args, **kwargs):
+        record = real(*args, **{**kwargs, "duration_s": 0.5})
+        x = record.x.copy()
+        x[-1, 0] = math.nan
+        return dataclasses.replace(record, x=x)
+
+    monkeypatch.setattr(runner, "simulate_closed_loop", diverging)
+    row = run_case(case, design.gains, airframe, spec.settle_s, spec.metrics)
+    assert "not finite" in row["error"] and row["steady_rms_error_m"] is None
+    assert row["key"] == case.key and row["mass_scale"] == case.factors["mass_scale"]
+    assert not passes(row, spec.thresholds) and severity(row, spec.thresholds) == math.inf
