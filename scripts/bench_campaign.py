@@ -8,7 +8,10 @@ noise on the default direct design.  Each repeat runs the plain loop, then
 1 worker, then 2, so all three meet the same machine load; the best of the
 repeats counts.  Campaign times are from the first submitted batch to the last
 row (the cluster's start-up and the workers' numba warm-up are reported
-apart); the rows must equal the plain loop's.  The load average before and
+apart); the rows must equal the plain loop's.  Overhead per case is
+(workers × fly time − loop time) / loop time: at 1 worker it is what Dask,
+batching and shipping rows cost; at 2 it also holds the two workers'
+contention for the machine's cores.  The load average before and
 after goes in the JSON, since this machine is shared.
 
     python scripts/bench_campaign.py [--cases 40] [--duration 30] [--repeats 2]
