@@ -215,3 +215,14 @@ def test_a_flight_gone_non_finite_is_a_failed_row_not_a_crash(spec, airframe, mo
     assert "not finite" in row["error"] and row["steady_rms_error_m"] is None
     assert row["key"] == case.key and row["mass_scale"] == case.factors["mass_scale"]
     assert not passes(row, spec.thresholds) and severity(row, spec.thresholds) == math.inf
+
+
+def test_a_missing_or_foreign_gain_file_names_the_design(tmp_path, airframe):
+    missing = load_spec(
+        write(tmp_path, SPEC.replace(str(GAINS / "direct-2int-paper.json"), "no.json"))
+    )
+    with pytest.raises(SpecError, match=r"\[designs.paper\]: gain file .*no.json: cannot read"):
+        resolve_designs(missing, airframe, tmp_path)
+    spec = load_spec(write(tmp_path, SPEC))
+    with pytest.raises(SpecError, match=r"\[designs.ours\]: .*airframe"):
+        resolve_designs(spec, airframe.scaled(mass=1.5), tmp_path)

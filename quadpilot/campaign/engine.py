@@ -23,13 +23,13 @@ from pathlib import Path
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from quadpilot.model.airframe import Airframe, load_airframe
+from quadpilot.model.airframe import Airframe, AirframeError, load_airframe
 
 from .cases import Case, generate_cases
 from .designs import Design, resolve_designs
 from .results import ResultStore, table_schema
 from .runner import WarmUp, run_batch, worker_report
-from .spec import CampaignSpec
+from .spec import CampaignSpec, SpecError
 
 BATCHES_PER_WORKER = 4  # enough for load balancing and little work lost on a kill
 MAX_BATCH_CASES = 64  # a batch of 30 s flights is then tens of seconds, not minutes
@@ -76,7 +76,10 @@ def run_campaign(
         raise CampaignError(
             f"{out_dir} already holds results: pass --resume to finish them, or another --out"
         )
-    airframe = load_airframe(spec.airframe_path)
+    try:
+        airframe = load_airframe(spec.airframe_path)
+    except AirframeError as exc:
+        raise SpecError(f"campaign spec {spec.path}: [campaign] airframe: {exc}") from None
     designs = resolve_designs(spec, airframe, out_dir / "designs")
     cases = generate_cases(spec, designs, airframe.content_hash())
     done = {row["key"] for row in store.rows()}

@@ -68,7 +68,6 @@ def run(args) -> int:
     from quadpilot.campaign.spec import SpecError, load_spec
     from quadpilot.campaign.summary import summarize, write_summary
     from quadpilot.cli import UserError
-    from quadpilot.model.airframe import AirframeError
 
     if args.scheduler and args.workers:
         raise UserError("--workers sizes the embedded LocalCluster; it cannot go with --scheduler")
@@ -83,7 +82,7 @@ def run(args) -> int:
             resume=args.resume, fmt=args.format, batch_size=args.batch_size,
             progress=not args.no_progress,
         )  # fmt: skip
-    except (SpecError, CampaignError, AirframeError) as exc:
+    except (SpecError, CampaignError) as exc:
         raise UserError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"quadpilot campaign: finished cases are saved in {out}; --resume flies the rest",
