@@ -38,12 +38,11 @@ class NoiseSettings:
     seed: int = 0
 
     @classmethod
-    def paper(cls, gains: Gains, seed: int = 0) -> NoiseSettings:
-        return cls(
-            dict(gains.provenance.noise["measurement_std"]),
-            dict(gains.provenance.noise["process_std"]),
-            seed,
-        )
+    def paper(cls, gains: Gains, seed: int = 0, gust_scale: float = 1.0) -> NoiseSettings:
+        """The paper's noise model (the gain file's), its gusts scaled by ``gust_scale``."""
+        noise = gains.provenance.noise
+        gusts = {k: v * gust_scale for k, v in noise["process_std"].items()}
+        return cls(dict(noise["measurement_std"]), gusts, seed)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -161,8 +161,7 @@ def test_every_factor_flag_is_a_simulate_option():
             parser.parse_args(["simulate", factor.simulate_flag, value])
         except SystemExit:
             missing.add(factor.simulate_flag)
-    # `simulate` has no --gust-scale yet (asked of the lead); every other factor it has.
-    assert missing <= {"--gust-scale"}
+    assert missing == set()
 
 
 def test_simulate_argv_parses_back_to_the_same_numbers(spec, airframe):

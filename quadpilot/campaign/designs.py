@@ -12,7 +12,7 @@ import dataclasses
 import hashlib
 from pathlib import Path
 
-from quadpilot.design.gainfile import GainFileError, Gains, load_gains, save_gains
+from quadpilot.gainfile import GainFileError, Gains, load_gains, save_gains
 from quadpilot.model.airframe import Airframe
 
 from .spec import CampaignSpec, DesignSpec, SpecError

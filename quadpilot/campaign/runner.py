@@ -8,7 +8,6 @@ before its first case, by flying every design for two ticks.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 import time
@@ -17,7 +16,7 @@ from distributed import WorkerPlugin, get_worker
 from numba.core.registry import CPUDispatcher
 
 from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
-from quadpilot.design.gainfile import Gains
+from quadpilot.gainfile import Gains
 from quadpilot.metrics import MetricsError
 from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
@@ -33,11 +32,9 @@ def flight_arguments(factors: dict, gains: Gains, airframe: Airframe) -> dict:
     """``simulate_closed_loop``'s keywords (besides the gains) for one case's factors."""
     noise = None
     if factors["noise"] == "paper":
-        paper = NoiseSettings.paper(gains, factors["seed"])
-        gusts = {k: v * factors["gust_scale"] for k, v in paper.process_std.items()}
-        noise = dataclasses.replace(paper, process_std=gusts)
+        noise = NoiseSettings.paper(gains, factors["seed"], factors["gust_scale"])
     return {
-        "trajectory": parse_trajectory(factors["trajectory"], gains["trim_x"][S.POS]),
+        "trajectory": parse_trajectory(factors["trajectory"], gains.trim_x[S.POS]),
         "duration_s": factors["duration_s"],
         "airframe": airframe.scaled(mass=factors["mass_scale"], inertia=factors["inertia_scale"]),
         "noise": noise,
@@ -51,6 +48,13 @@ def run_case(
     row = {"key": case.key, "design": case.design, "gains_sha256": case.gains_sha256}
     row.update(case.factors)
     record = simulate_closed_loop(gains, **flight_arguments(case.factors, gains, airframe))
+    if not record.tracked_to_end:  # the autopilot's supervisor ended the flight: a failure
+        ended = record.transitions[-1]
+        return {
+            **row,
+            **metric_values(None, metrics),
+            ERROR_COLUMN: f"t = {ended.t_s:.2f} s: {ended.reason}",
+        }
     try:
         flown = record.metrics(settle_s=settle_s)
         error = None
@@ -107,7 +111,7 @@ class WarmUp(WorkerPlugin):
             for noise in (None, NoiseSettings.paper(gains)):
                 simulate_closed_loop(
                     gains,
-                    parse_trajectory("hold", gains["trim_x"][S.POS]),
+                    parse_trajectory("hold", gains.trim_x[S.POS]),
                     duration_s=WARMUP_TICKS * gains.dt_s,
                     airframe=self.airframe,
                     noise=noise,

@@ -67,7 +67,7 @@ def run(args) -> int:
     from quadpilot.campaign.engine import CampaignError, run_campaign
     from quadpilot.campaign.spec import SpecError, load_spec
     from quadpilot.campaign.summary import summarize, write_summary
-    from quadpilot.cli import UserError
+    from quadpilot.errors import UserError
 
     if args.scheduler and args.workers:
         raise UserError("--workers sizes the embedded LocalCluster; it cannot go with --scheduler")

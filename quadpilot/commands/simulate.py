@@ -10,7 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from quadpilot.commands.common import add_flight_arguments, add_noise_arguments, positive
+from quadpilot.commands.common import (
+    add_flight_arguments,
+    add_noise_arguments,
+    non_negative,
+    positive,
+)
 
 HELP = "fly a trajectory on the nonlinear model in one process and print tracking metrics"
 
@@ -22,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fly a vehicle with S times the design mass (default: 1)")  # fmt: skip
     p.add_argument("--inertia-scale", type=positive, default=1.0, metavar="S",
                    help="fly a vehicle with S times the design inertia (default: 1)")  # fmt: skip
+    p.add_argument("--gust-scale", type=non_negative, default=1.0, metavar="S",
+                   help="with --noise paper: S times the paper's gusts (default: 1)")  # fmt: skip
 
 
 def run(args) -> int:
@@ -36,7 +43,9 @@ def run(args) -> int:
     )
     trajectory = parse_trajectory(args.trajectory, start_ned_m=gains.trim_x[S.POS])
     vehicle = airframe.scaled(mass=args.mass_scale, inertia=args.inertia_scale)
-    noise = NoiseSettings.paper(gains, args.seed) if args.noise == "paper" else None
+    noise = None
+    if args.noise == "paper":
+        noise = NoiseSettings.paper(gains, args.seed, args.gust_scale)
     record = simulate_closed_loop(
         gains, trajectory, duration_s=args.duration, airframe=vehicle, noise=noise
     )
