@@ -80,6 +80,9 @@ def fly(
     if log_dir:
         output_dir(log_dir, "log directory")
         tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
+    # Built (and its kernels compiled) before the vehicle is contacted: nothing slow
+    # may come between our commands and their acknowledgements.
+    autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll)  # fmt: skip
     loop = None
@@ -92,7 +95,6 @@ def fly(
                 on_preflight(checks)
             if not all_passed(checks) and not force:
                 raise PreflightFailed(checks)
-        autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
         loop = FlightLoop(link, autopilot, config, csv_path=csv_path, on_tick=on_tick)
         try:
             loop.start()

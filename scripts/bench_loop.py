@@ -2,8 +2,9 @@
 echo, and the highest attitude rate sustained without a missed tick.
 
 1. Tick compute (one stacked filter update for position, velocity and attitude + servo
-   + predict), median and p99 in µs, with one OpenBLAS thread and with the
-   library's default, in this process (quadpilot.commands.fly.limit_blas_threads).
+   + predict + the deferred covariance work), median and p99 in µs, with one
+   OpenBLAS thread and with one per core, in alternating blocks of one run
+   (quadpilot.commands.fly.limit_blas_threads).
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
    sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
    real time; a companion subprocess on one link socket answers each
@@ -11,8 +12,11 @@ echo, and the highest attitude rate sustained without a missed tick.
    between bare pymavlink (recv_msg / send: the floor, "echo") and the
    FlightLoop, so both meet the same machine weather in one run.  Latency =
    wall time from ATTITUDE sent to the setpoint stamped with its time
-   received, median and p99; the first block pair (start-up) and the first
-   SWITCH_TICKS of each block (the hand-over) are not counted.  The
+   received, median and p99 with a missed tick counted as one full period
+   (misses are printed for the loop and the echo); the first block pair
+   (start-up) and the first SWITCH_TICKS of each block (the hand-over) are
+   not counted.  The loop's own tick time in flight (ATTITUDE decoded to
+   setpoint sent and covariance done) comes from its flight log.  The
    companion waits for messages asleep in select (the default) and, in a
    second run, spinning (``fly --busy-poll``): on a small or virtual machine
    waking a sleeping process costs hundreds of µs.
@@ -42,6 +46,7 @@ ECHO_HZ = (100.0, 250.0)
 RATES_HZ = (100.0, 250.0, 500.0, 1000.0)
 MAX_RATE_HZ = 1000.0  # ATTITUDE's ms clock cannot tell faster ticks apart
 COMPUTE_TICKS = 5000
+COMPUTE_BLOCK = 250  # ticks per thread-count block in the compute bench
 SEED = 6
 GAINS = "gains/direct-2int.json"
 WARMUP_TICKS = 50  # compute bench: first ticks not counted
@@ -59,32 +64,40 @@ def _gains():
     return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
 
 
-def bench_compute(threads: int | None, ticks: int) -> dict:
-    """Per-tick filter + servo time with ``threads`` BLAS threads (None: default)."""
+def bench_compute(ticks: int, block: int = COMPUTE_BLOCK) -> list[dict]:
+    """Per-tick filter + servo time with one OpenBLAS thread and with one per core, in
+    alternating blocks of ``block`` ticks within one run, so both meet the same load."""
     from quadpilot.commands.fly import limit_blas_threads
     from quadpilot.control.servo import ServoLaw
     from quadpilot.estimate.kalman import StateEstimator
 
-    limit_blas_threads(threads or os.cpu_count())
     g = _gains()
     est, servo = StateEstimator(g), ServoLaw(g)
     est.reset(g.trim_x)
     rng = np.random.default_rng(SEED)
     ref = np.zeros(len(g.tracked_names))
-    times = []
-    for _ in range(ticks + WARMUP_TICKS):
+    counts = (1, os.cpu_count())
+    times: dict[int, list[float]] = {n: [] for n in counts}
+    for k in range(2 * WARMUP_TICKS + ticks):
+        threads = counts[(k // block) % 2]
+        if k % block == 0:
+            limit_blas_threads(threads)
         z = rng.normal(0.0, 1e-3, 9)
         t0 = time.perf_counter()
-        # one stacked update, as FlightLoop._batches makes when vision,
-        # velocity and attitude arrive in the same tick
+        # one stacked update, as the autopilot makes when vision, velocity and
+        # attitude arrive in the same tick
         est.update(dict(zip(("X", "Y", "Z", "u", "v", "w", "P", "Q", "R"), z)))
         u = servo.command(est.x_dev, ref)
         est.predict(u)
         est.catch_up()
-        times.append(time.perf_counter() - t0)
-    us = np.array(times[WARMUP_TICKS:]) * 1e6
-    return {"threads": threads or os.cpu_count(), "median_us": float(np.median(us)),
-            "p99_us": float(np.percentile(us, 99))}  # fmt: skip
+        if k >= 2 * WARMUP_TICKS:
+            times[threads].append(time.perf_counter() - t0)
+    out = []
+    for n in counts:
+        us = np.array(times[n]) * 1e6
+        out.append({"threads": n, "median_us": float(np.median(us)),
+                    "p99_us": float(np.percentile(us, 99)), "ticks": len(us)})  # fmt: skip
+    return out
 
 
 # -- the companion (subprocess) -------------------------------------------------------
@@ -228,14 +241,14 @@ def _answers(data: bytes, t_us: int) -> bool:
     return False
 
 
-def _stats_ms(lat: np.ndarray) -> dict:
-    """Median and p99 of the answered ticks, and how many were missed."""
-    answered = lat[np.isfinite(lat)]
-    if len(answered) == 0:
-        return {"median_ms": math.nan, "p99_ms": math.nan, "missed": len(lat)}
-    return {"median_ms": float(np.median(answered) * 1e3),
-            "p99_ms": float(np.percentile(answered, 99) * 1e3),
-            "missed": int(len(lat) - len(answered))}  # fmt: skip
+def _stats_ms(lat: np.ndarray, period_s: float) -> dict:
+    """Median and p99 over every tick, a missed one counted as a full period late (it
+    was answered after the next tick was due, or never), and how many were missed."""
+    missed = ~np.isfinite(lat)
+    counted = np.where(missed, period_s, lat)
+    return {"median_ms": float(np.median(counted) * 1e3),
+            "p99_ms": float(np.percentile(counted, 99) * 1e3),
+            "missed": int(missed.sum())}  # fmt: skip
 
 
 def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) -> dict:
@@ -258,7 +271,7 @@ def bench_link(rate_hz: float, ticks: int, echo: bool, busy_poll: bool = False) 
         out = {"rate_hz": rate_hz, "wait": WAIT_NAME[busy_poll], "block_ticks": block}
         for phase in ("echo", "loop") if echo else ("loop",):
             keep = [counted(k, block) and phase_of(k, block, echo) == phase for k in range(total)]
-            out[phase] = _stats_ms(lat[np.array(keep)])
+            out[phase] = _stats_ms(lat[np.array(keep)], 1.0 / rate_hz)
         stdout, _ = proc.communicate(timeout=60)
         out["loop"].update(json.loads(stdout.strip().splitlines()[-1]))
     finally:
@@ -295,7 +308,7 @@ def main() -> int:
         p.error(f"--rates must be numbers separated by commas, got {args.rates!r}")
     if not all(0.0 < r <= MAX_RATE_HZ for r in rates_hz):
         p.error(f"--rates must each be in (0, {MAX_RATE_HZ:g}] Hz, got {args.rates!r}")
-    result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
+    result = {"compute": bench_compute(COMPUTE_TICKS)}
     from quadpilot.commands.fly import BLAS_THREADS, limit_blas_threads
 
     limit_blas_threads(BLAS_THREADS)
@@ -329,12 +342,12 @@ def main() -> int:
     print("latency ATTITUDE -> setpoint over loopback (ms); wait: the companion asleep in "
           "select, or spinning (--busy-poll), echo and loop alike")  # fmt: skip
     print("  rate Hz  wait   echo median  echo p99   loop median  loop p99   added median  "
-          "p99 ratio  missed")  # fmt: skip
+          "p99 ratio  missed loop/echo")  # fmt: skip
     for r in result["latency"]:
         e, lp = r["echo"], r["loop"]
         print(f"  {r['rate_hz']:7g}  {r['wait']:5s}  {e['median_ms']:11.3f}  {e['p99_ms']:8.3f}   "
               f"{lp['median_ms']:11.3f}  {lp['p99_ms']:8.3f}   {r['added_median_ms']:12.3f}  "
-              f"{r['p99_ratio']:9.2f}  {lp['missed']}")  # fmt: skip
+              f"{r['p99_ratio']:9.2f}  {lp['missed']}/{e['missed']}")  # fmt: skip
     print(
         "sustained rates (missed ticks after the warm-up): "
         + ", ".join(f"{r['rate_hz']:g} Hz {r['wait']}: {r['missed']}" for r in result["rates"])

@@ -14,10 +14,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
-from benchjson import write_report
+from benchjson import repeat_s, write_report
 from numba import njit
 
 from quadpilot.model.airframe import load_airframe
@@ -47,28 +46,29 @@ def _rk4_loop(x, eta_cmd, disturbance, p, dt_s, n):
     return x
 
 
-def best_of(repeats: int, fn) -> float:
-    """Smallest wall time of ``repeats`` runs of fn() (s)."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+SPREAD: dict[str, dict] = {}  # measurement -> median/min/max over the repeats
 
 
-def per_call_us(repeats: int, fn, n: int) -> float:
+def median_of(repeats: int, fn, name: str, per: float = 1.0) -> float:
+    """Median wall time of ``repeats`` runs of fn(), divided by ``per``; the spread is
+    kept in SPREAD under ``name`` for the JSON."""
+    spread = {k: v / per for k, v in repeat_s(repeats, fn).items()}
+    SPREAD[name] = spread
+    return spread["median"]
+
+
+def per_call_us(repeats: int, fn, n: int, name: str) -> float:
     def loop():
         for _ in range(n):
             fn()
 
-    return best_of(repeats, loop) / n * 1e6
+    return median_of(repeats, loop, name, per=n / 1e6)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/bench_model.json", help="JSON output file")
-    parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
+    parser.add_argument("--repeats", type=int, default=5, help="median of this many runs")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats {args.repeats}: must be >= 1")
@@ -91,13 +91,18 @@ def main(argv: list[str] | None = None) -> int:
 
     r = args.repeats
     rows: list[tuple[str, float, str]] = []
-    deriv_py = per_call_us(r, lambda: state_derivative(x, eta_cmd, d, p), CALLS)
-    deriv_jit = best_of(r, lambda: _derivative_loop(x, eta_cmd, d, p, CALLS)) / CALLS * 1e6
-    rk4_py = per_call_us(r, lambda: rk4_step(x, eta_cmd, d, p, dt), CALLS)
-    rk4_jit = best_of(r, lambda: _rk4_loop(x, eta_cmd, d, p, dt, CALLS)) / CALLS * 1e6
+    deriv_py = per_call_us(r, lambda: state_derivative(x, eta_cmd, d, p), CALLS,
+                           "dynamics_eval_python_us")  # fmt: skip
+    deriv_jit = median_of(r, lambda: _derivative_loop(x, eta_cmd, d, p, CALLS),
+                          "dynamics_eval_compiled_us", per=CALLS / 1e6)  # fmt: skip
+    rk4_py = per_call_us(r, lambda: rk4_step(x, eta_cmd, d, p, dt), CALLS, "rk4_step_python_us")
+    rk4_jit = median_of(r, lambda: _rk4_loop(x, eta_cmd, d, p, dt, CALLS),
+                        "rk4_step_compiled_us", per=CALLS / 1e6)  # fmt: skip
     u_direct = trims["direct"].u
-    kernel_py = per_call_us(r, lambda: _advance_motor(x, eta_cmd, d, p, dt, 1), CALLS)
-    advance_py = per_call_us(r, lambda: plant.advance("direct", x, u_direct, dt, dt), CALLS)
+    kernel_py = per_call_us(r, lambda: _advance_motor(x, eta_cmd, d, p, dt, 1), CALLS,
+                            "advance_kernel_1_step_python_us")  # fmt: skip
+    advance_py = per_call_us(r, lambda: plant.advance("direct", x, u_direct, dt, dt), CALLS,
+                             "plant_advance_1_step_us")  # fmt: skip
     rows += [
         ("dynamics evaluation, called from Python", deriv_py, "us"),
         ("dynamics evaluation, inside a compiled loop", deriv_jit, "us"),
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                 for _ in range(calls):
                     xs = plant.advance(iface, xs, t.u, chunk * dt, dt)
 
-            wall = best_of(r, fly)
+            wall = median_of(r, fly, f"wall_s_{iface}_{chunk}")
             factor = calls * chunk * dt / wall
             rtf[iface][str(chunk)] = factor
             rows.append((f"real-time factor, {iface}, chunks of {chunk} steps", factor, "x"))
@@ -148,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "physics_dt_s": dt,
         "sim_seconds_per_measurement": SIM_SECONDS,
-        "repeats_best_of": r,
+        "repeats_median_of": r,
+        "spread": SPREAD,
         "dynamics_eval_python_us": deriv_py,
         "dynamics_eval_compiled_us": deriv_jit,
         "rk4_step_python_us": rk4_py,
