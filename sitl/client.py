@@ -80,11 +80,11 @@ class SitlClient:
                 raise ClientTimeout(f"no {msg_type} within {timeout_s} s")
             pending = self.receive(remaining, only)
 
-    def command(self, command: int, *params: float, timeout_s: float = 5.0):
-        """Send COMMAND_LONG and return its COMMAND_ACK."""
+    def command(self, command: int, *params: float, timeout_s: float = 5.0, seen=None):
+        """Send COMMAND_LONG and return its COMMAND_ACK (what came before it goes to ``seen``)."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         self.send(mavlink.MAVLink_command_long_message(self.target_system, 1, command, 0, *p))
-        return self.wait("COMMAND_ACK", timeout_s, where=lambda m: m.command == command)
+        return self.wait("COMMAND_ACK", timeout_s, seen=seen, where=lambda m: m.command == command)
 
     def arm(self):
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)

@@ -3,7 +3,9 @@
 Runtime-tunable values (stream rates, noise, timeouts) are parameters of the
 personality (sitl/personality.py); ``params`` here only overrides their
 initial values.  Presets expand to parameter overrides, explicit ``params``
-win over presets.
+win over presets.  Links: ``connection`` and ``connections`` (connection
+strings, sitl/transport.py); none given — where the personality's stack
+listens by default.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import math
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S
 from sitl.personalities import PERSONALITIES
 from sitl.sensors import NOISE_PRESETS, WIND_PRESETS
-from sitl.transport import DEFAULT_CONNECTION, parse_connection
+from sitl.transport import Endpoint, parse_connection
 
 CLOCKS = ("realtime", "lockstep", "fast")
 STARTS = ("ground", "hover")
@@ -26,7 +28,8 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class SitlConfig:
-    connection: str = DEFAULT_CONNECTION
+    connection: str | None = None  # one link; None and no ``connections``: the personality's
+    connections: tuple[str, ...] = ()  # further links
     clock: str = "realtime"  # realtime | lockstep | fast (free-running, no waiting)
     physics_dt_s: float = DEFAULT_PHYSICS_DT_S
     start: str = "ground"  # ground | hover (hover trim, disarmed)
@@ -43,15 +46,15 @@ class SitlConfig:
     component_id: int = 1
 
     def __post_init__(self):
-        try:
-            parse_connection(self.connection)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
         _choice("clock", self.clock, CLOCKS)
         _choice("start", self.start, STARTS)
         _choice("personality", self.personality, tuple(PERSONALITIES))
         _choice("noise", self.noise, tuple(NOISE_PRESETS))
         _choice("wind", self.wind, tuple(WIND_PRESETS))
+        try:
+            self.endpoints()
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         if not (math.isfinite(self.physics_dt_s) and 1e-5 <= self.physics_dt_s <= 0.01):
             raise ConfigError(f"physics dt {self.physics_dt_s!r} s: must be in [1e-5, 0.01]")
         if len(self.start_ned_m) != 3 or not all(math.isfinite(v) for v in self.start_ned_m):
@@ -67,6 +70,12 @@ class SitlConfig:
         for name, value in (("system id", self.system_id), ("component id", self.component_id)):
             if not 1 <= value <= 255:
                 raise ConfigError(f"{name} {value}: must be in 1..255")
+
+    def endpoints(self) -> tuple[Endpoint, ...]:
+        texts = ((self.connection,) if self.connection else ()) + tuple(self.connections)
+        if not texts:
+            return PERSONALITIES[self.personality].endpoints
+        return tuple(parse_connection(t) for t in texts)
 
     def param_overrides(self) -> dict[str, float]:
         return {**NOISE_PRESETS[self.noise], **WIND_PRESETS[self.wind], **self.params}

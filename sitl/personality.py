@@ -1,20 +1,24 @@
-"""Who the SITL claims to be on the wire: autopilot identity, modes, parameters, rules.
+"""Who the SITL claims to be on the wire: identity, modes, parameters, rules.
 
-Everything an autopilot personality changes lives in one ``Personality`` value:
-data (identity, modes, parameters) and a few small, explicit rule hooks that
-the supervisor (sitl/vehicle.py) consults — it stays the one place deciding
-what the motors do.  A mode names a *behaviour* the vehicle knows how to fly
-("offboard": fly the companion's setpoints, "hold": level and hold altitude,
-"land": level and descend until touchdown, then disarm); the personality
-chooses its name, custom_mode number and HEARTBEAT base_mode flags.  The
-generic personality is here; ArduPilot and PX4 are in sitl/personalities/.
+Everything an autopilot personality changes lives in one ``Personality``
+value: data (identity, modes, parameters, default links and stream rates)
+and a few small rule hooks.  Two places consult it: the supervisor
+(sitl/vehicle.py), the one place deciding what the motors do, and the
+personality's ``Commander`` (sitl/commander.py), which answers commands as the
+stack's commander / arming code does.  A mode names a *behaviour* the
+vehicle knows how to fly ("offboard": fly the companion's setpoints, "hold":
+level and hold altitude, "land": level and descend until touchdown, then
+disarm); the personality chooses its name and custom_mode number.  The
+personalities themselves are in sitl/personalities/.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Mapping
+
+from sitl.params import ParamSpec
+from sitl.wire import mavlink as M
 
 BEHAVIOURS = ("offboard", "hold", "land")
 
@@ -51,6 +55,40 @@ class PreStream:
     min_s: float
 
 
+@dataclasses.dataclass(frozen=True)
+class Texts:
+    """The STATUSTEXT the stack sends for the supervisor's own events (None: nothing).
+
+    ``mode`` and ``armed_in`` may use {mode}.
+    """
+
+    armed: str | None = "armed in {mode}"
+    disarmed: str | None = "disarmed"
+    landed_disarmed: str | None = "landed: disarmed"
+    mode: str | None = "mode {mode}"
+    disarm_refused: str = "disarm refused in flight"
+
+
+@dataclasses.dataclass(frozen=True)
+class AttitudeTiming:
+    """Real-time ATTITUDE timing of a stack whose estimator publishes on a grid.
+
+    A model of PX4's MavlinkStream::update (src/modules/mavlink/mavlink_stream.cpp)
+    over an attitude topic published every ``grid_s``: the stream is checked
+    every ``loop_s`` (+ up to ``loop_jitter_s``), sends when more than
+    ``interval - tolerance_s`` has passed since its last send, and then sends
+    the newest sample, each published up to ``publish_delay_s`` after its grid
+    time and stamped with it.  The constants reproduce the measured 8 / 12 /
+    16 ms intervals (median 12 ms) at 100 Hz.
+    """
+
+    grid_s: float
+    loop_s: float
+    loop_jitter_s: float
+    tolerance_s: float
+    publish_delay_s: float
+
+
 def _no_climb_rate(params: Mapping[str, float], thrust: float) -> float | None:
     return None
 
@@ -67,15 +105,8 @@ def _always_positioned(params: Mapping[str, float], origin_set: bool) -> str | N
     return None
 
 
-@dataclasses.dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: its default, its accepted range and what it means."""
-
-    name: str  # at most 16 characters (MAVLink param_id)
-    default: float
-    min: float
-    max: float
-    doc: str
+def _no_delay(params: Mapping[str, float]) -> float:
+    return 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +122,22 @@ class Personality:
     land_speed_to_m_s: float  # the land-speed parameter's unit in m/s
     setpoint_timeout_param: str  # seconds without a setpoint before ``loss_action``
     loss_action: Callable[[Mapping[str, float]], LossAction]
+    commander: type  # sitl.commander.Commander or a subclass: answers commands as the stack
+    endpoints: tuple  # sitl.transport.Endpoint: where the stack's SITL listens by default
+    # Stream name (sitl/streams.py) -> default rate, Hz; a stream not listed: the stack has none.
+    stream_rates: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    version_type: int = M.FIRMWARE_VERSION_TYPE_DEV  # AUTOPILOT_VERSION flight_sw_version
+    capabilities: int = 0  # AUTOPILOT_VERSION MAV_PROTOCOL_CAPABILITY_*
+    param_encoding: str = "float"  # how integers travel: float (value as is), bytewise, c_cast
+    # Component id of the vision system (None: vision is sent as the flight controller).
+    vision_component: int | None = None
+    vision_odometry_frame: int = M.MAV_FRAME_LOCAL_NED  # the vision system's ODOMETRY frame_id
+    # Seconds without vision data before the flight controller loses its position (None: never).
+    vision_timeout_s: float | None = None
+    attitude_timing: AttitudeTiming | None = None  # real-time ATTITUDE grid (None: exact)
+    hover_learning: str = "param"  # sitl/hover.py: param | learn | estimate
+    hover_learn_param: str | None = None  # learn: the parameter switching it (MOT_HOVER_LEARN)
+    texts: Texts = Texts()
     # Climb rate (m/s, up positive) a setpoint's thrust stands for, None: thrust is thrust.
     climb_rate_m_s: Callable[[Mapping[str, float], float], float | None] = _no_climb_rate
     # Why a decoded setpoint message falls back to level hold instead of being flown.
@@ -100,6 +147,10 @@ class Personality:
     offboard_prestream: PreStream | None = None
     # The custom_mode a MAV_CMD_DO_SET_MODE's seven parameters ask for.
     do_set_mode_custom_mode: Callable[[tuple[float, ...]], float] = _param2_is_custom_mode
+    # Seconds on the ground after touchdown in a land mode before it disarms.
+    land_disarm_delay_s: Callable[[Mapping[str, float]], float] = _no_delay
+    # Seconds after arming on the ground before the motors give thrust (spool-up).
+    spool_up_s: Callable[[Mapping[str, float]], float] = _no_delay
 
     def mode_by_name(self, name: str) -> Mode | None:
         return next((m for m in self.modes if m.name == name), None)
@@ -112,30 +163,9 @@ class Personality:
         return next(m for m in self.modes if m.behaviour == behaviour)
 
 
-# Stream-rate parameters: name -> the MAVLink message it schedules.
-STREAM_PARAMS = {
-    "ATTITUDE": "SR_ATT_HZ",
-    "VISION_POSITION_ESTIMATE": "SR_VPOS_HZ",
-    "VISION_SPEED_ESTIMATE": "SR_VSPD_HZ",
-    "ODOMETRY": "SR_ODOM_HZ",
-    "LOCAL_POSITION_NED": "SR_LPOS_HZ",
-    "HIGHRES_IMU": "SR_IMU_HZ",
-    "SYS_STATUS": "SR_SYS_HZ",
-    "HEARTBEAT": "SR_HB_HZ",
-}
-
-_RATE_MAX_HZ = 1000.0
-
-# Simulator knobs, in every personality: stream rates, noise, gusts, lockstep.
+# Simulator knobs, in every personality: noise, vision latency and drops, gusts, lockstep.
+# (Stream rates are parameters too: sitl/streams.py adds one SR_* per stream.)
 SIM_PARAMS = (
-    ParamSpec("SR_ATT_HZ", 100.0, 1.0, _RATE_MAX_HZ, "ATTITUDE rate; also the lockstep tick"),
-    ParamSpec("SR_VPOS_HZ", 50.0, 0.0, _RATE_MAX_HZ, "VISION_POSITION_ESTIMATE rate (0 off)"),
-    ParamSpec("SR_VSPD_HZ", 50.0, 0.0, _RATE_MAX_HZ, "VISION_SPEED_ESTIMATE rate (0 off)"),
-    ParamSpec("SR_ODOM_HZ", 50.0, 0.0, _RATE_MAX_HZ, "ODOMETRY rate (0 off)"),
-    ParamSpec("SR_LPOS_HZ", 10.0, 0.0, _RATE_MAX_HZ, "LOCAL_POSITION_NED rate (0 off)"),
-    ParamSpec("SR_IMU_HZ", 50.0, 0.0, _RATE_MAX_HZ, "HIGHRES_IMU rate (0 off)"),
-    ParamSpec("SR_SYS_HZ", 1.0, 0.0, 50.0, "SYS_STATUS rate (0 off)"),
-    ParamSpec("SR_HB_HZ", 1.0, 0.1, 10.0, "HEARTBEAT rate"),
     ParamSpec("NOISE_POS_M", 0.0, 0.0, 10.0, "position noise std (vision, local position), m"),
     ParamSpec("NOISE_VEL_M_S", 0.0, 0.0, 10.0, "velocity noise std, m/s"),
     ParamSpec("NOISE_RATE_DPS", 0.0, 0.0, 100.0, "body-rate noise std (gyro), deg/s"),
@@ -147,31 +177,4 @@ SIM_PARAMS = (
     ParamSpec("WIND_PQ_DPS", 0.0, 0.0, 500.0, "gust intensity on P and Q, deg/s per sqrt(s)"),
     ParamSpec("WIND_R_DPS", 0.0, 0.0, 500.0, "gust intensity on R, deg/s per sqrt(s)"),
     ParamSpec("LOCKSTEP_WAIT_S", 1.0, 0.001, 60.0, "lockstep: wall-time wait for an answer, s"),
-)
-
-GENERIC_PARAMS = (
-    *SIM_PARAMS[:-1],
-    ParamSpec("SP_TIMEOUT_S", 0.5, 0.05, 60.0, "setpoint loss before the level-hold failsafe, s"),
-    ParamSpec("FS_LAND_DELAY_S", 3.0, 0.0, 600.0, "failsafe level hold before landing, s"),
-    ParamSpec("LAND_SPEED_M_S", 0.5, 0.1, 5.0, "descent speed in LAND, m/s"),
-    ParamSpec("HOVER_THRUST", math.nan, 0.05, 0.95, "normalized hover thrust (default: airframe)"),
-    SIM_PARAMS[-1],  # LOCKSTEP_WAIT_S last, as before the other personalities existed
-)
-
-GENERIC = Personality(
-    name="generic",
-    autopilot=0,  # MAV_AUTOPILOT_GENERIC
-    firmware_version=(0, 1, 0),
-    modes=(
-        Mode("OFFBOARD", 1, "offboard"),
-        Mode("HOLD", 2, "hold"),
-        Mode("LAND", 3, "land"),
-    ),
-    initial_mode="HOLD",
-    params=GENERIC_PARAMS,
-    hover_param="HOVER_THRUST",
-    land_speed_param="LAND_SPEED_M_S",
-    land_speed_to_m_s=1.0,
-    setpoint_timeout_param="SP_TIMEOUT_S",
-    loss_action=lambda params: LossAction("HOLD", land_after_param="FS_LAND_DELAY_S"),
 )

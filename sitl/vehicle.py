@@ -63,6 +63,9 @@ class Vehicle:
         self.on_ground = self.x[S.Z] >= 0.0
         self.setpoint: Setpoint | None = None
         self._thrust = params[personality.hover_param]
+        self.hover_thrust = params[personality.hover_param]  # its own loops use it: sitl/hover.py
+        self.armed_s = 0.0
+        self._touchdown_s: float | None = None  # on the ground in a land mode since
         self._alive_since_s = 0.0  # last setpoint, arming or offboard entry
         self._failsafe_since_s: float | None = None
         self._loss: LossAction | None = None  # the failsafe in progress
@@ -84,18 +87,19 @@ class Vehicle:
         if not self.armed:
             self._check_mode_allowed(self.mode, t_s, "PreArm")
             self.armed = True
+            self.armed_s = t_s
             self._alive_since_s = t_s
             self._enter(self.mode, t_s)
-            self.events.append(("info", f"armed in {self.mode.name}"))
+            self._say("info", self.personality.texts.armed)
 
     def disarm(self, t_s: float, force: bool) -> None:
         if not self.armed:
             return
         if not (self.on_ground or force):
-            raise Refused("disarm refused in flight (force with param2 = 21196)")
+            raise Refused(self.personality.texts.disarm_refused)
         self.armed = False
         self.setpoint = None
-        self.events.append(("info" if self.on_ground else "warning", "disarmed"))
+        self._say("info" if self.on_ground else "warning", self.personality.texts.disarmed)
 
     def set_mode(self, mode: Mode, t_s: float) -> None:
         if mode != self.mode:
@@ -104,7 +108,11 @@ class Vehicle:
             elif mode.behaviour == "offboard":
                 self._check_prestream(t_s)
             self._enter(mode, t_s)
-            self.events.append(("info", f"mode {mode.name}"))
+            self._say("info", self.personality.texts.mode)
+
+    def _say(self, severity: str, template: str | None) -> None:
+        if template is not None:
+            self.events.append((severity, template.format(mode=self.mode.name)))
 
     def _check_mode_allowed(self, mode: Mode, t_s: float, what: str) -> None:
         """Refuse (STATUSTEXT "<what>: <reason>", at most 50 characters) if ``mode`` cannot fly."""
@@ -174,6 +182,8 @@ class Vehicle:
     def control_input(self, t_s: float) -> tuple[str, np.ndarray]:
         if not self.armed:
             return "direct", self._stop_u
+        if self.on_ground and t_s - self.armed_s < self.personality.spool_up_s(self.params):
+            return "direct", self._stop_u  # spooling up: no thrust yet
         behaviour = self.mode.behaviour
         if behaviour == "offboard":
             timeout_s = self.params[self.personality.setpoint_timeout_param]
@@ -198,10 +208,15 @@ class Vehicle:
             return "attitude", self._level(self._track_climb(0.0, t_s))
         # land
         if self.on_ground:
-            self.armed = False
-            self.setpoint = None
-            self.events.append(("info", "landed: disarmed"))
+            if self._touchdown_s is None:
+                self._touchdown_s = t_s
+            if t_s - self._touchdown_s >= self.personality.land_disarm_delay_s(self.params):
+                self.armed = False
+                self.setpoint = None
+                self._touchdown_s = None
+                self._say("info", self.personality.texts.landed_disarmed)
             return "direct", self._stop_u
+        self._touchdown_s = None
         p = self.personality
         land_speed_m_s = self.params[p.land_speed_param] * p.land_speed_to_m_s
         vel_err = self.velocity_ned()[2] - land_speed_m_s
@@ -251,7 +266,7 @@ class Vehicle:
 
     def _thrust_for(self, climb_accel_m_s2: float) -> float:
         """Normalized thrust for an upward acceleration at the current tilt."""
-        hover = self.params[self.personality.hover_param]
+        hover = self.hover_thrust
         tilt = max(math.cos(self.x[S.PHI]) * math.cos(self.x[S.THETA]), 0.5)
         thrust = hover * (1.0 + climb_accel_m_s2 / GRAVITY_M_S2) / tilt
         return min(max(thrust, 0.0), 1.0)

@@ -3,7 +3,10 @@
 ``MAVLINK20=1`` is set before anything imports pymavlink's mavutil, so a
 client in the same process (tests, the benchmark) speaks MAVLink 2 too.  The
 dialect is ardupilotmega (a superset of common), read through the v2.0
-generated module.
+generated module.  Real stacks also send messages outside it (PX4: id 8
+LINK_NODE_STATUS and id 411 CURRENT_EVENT_SEQUENCE); ``RawMessage`` frames
+those from their payload and CRC extra, so a client with this dialect sees
+them as UNKNOWN_<id>, as it would from the real stack.
 """
 
 import os
@@ -20,4 +23,16 @@ def codec(system_id: int, component_id: int) -> mavlink.MAVLink:
     return mav
 
 
-__all__ = ["codec", "mavlink"]
+class RawMessage(mavlink.MAVLink_message):
+    """A message outside the dialect: id, name, packed payload and CRC extra."""
+
+    def __init__(self, msg_id: int, name: str, payload: bytes, crc_extra: int):
+        super().__init__(msg_id, name)
+        self._raw_payload = payload
+        self._crc_extra = crc_extra
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self._crc_extra, self._raw_payload, force_mavlink1=force_mavlink1)
+
+
+__all__ = ["RawMessage", "codec", "mavlink"]

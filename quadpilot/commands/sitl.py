@@ -1,11 +1,16 @@
 """Run the built-in SITL: a MAVLink 2 vehicle backed by the nonlinear model.
 
-The vehicle listens on a UDP connection string (loopback only), serves every
-client that sends it a packet (a ground station and the autopilot at once),
-and streams flight-controller and vision telemetry in simulated time.  See
-the `sitl` package docstring for the messages, modes, parameters, units and
-the lockstep rule.  Rates, noise and timeouts are also vehicle parameters that
-clients may read and set over MAVLink.
+The vehicle opens its links (loopback UDP or TCP; by default where the
+personality's stack listens), serves every client (a ground station and the
+autopilot at once), and streams flight-controller and vision telemetry in
+simulated time.  See the `sitl` package docstring for the messages, modes,
+parameters, units and the lockstep rule.  Rates, noise and timeouts are also
+vehicle parameters that clients may read and set over MAVLink.
+
+Readiness: once listening it logs one line per link and, with
+``--ready-file PATH``, writes PATH (JSON: ``{"personality": ..., "address":
+[host, port], "links": [{"kind", "host", "port", "label"[, "peer"]}, ...]}``,
+``address`` being the first link's bound address) for a parent process.
 """
 
 from __future__ import annotations
@@ -27,21 +32,30 @@ _PARAM_FLAGS = {
     "vision_drop_pct": "VIS_DROP_PCT",
 }
 PERSONALITY_NAMES = ("generic", "ardupilot", "px4")  # sitl.personalities.PERSONALITIES
-_STREAM_NAMES = (
-    "ATTITUDE", "VISION_POSITION_ESTIMATE", "VISION_SPEED_ESTIMATE", "ODOMETRY",
-    "LOCAL_POSITION_NED", "HIGHRES_IMU", "SYS_STATUS", "HEARTBEAT",
-)  # fmt: skip
+_DEFAULT_LINKS = (
+    "generic: udpin:127.0.0.1:14560; ardupilot: tcpin:127.0.0.1:5760; px4: "
+    "udp 127.0.0.1:14580 -> 14540 (onboard) and 18570 -> 14550 (GCS)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     a(
         "--connect",
-        default="udpin:127.0.0.1:14560",
+        action="append",
+        default=[],
         metavar="URL",
-        help="pymavlink-style connection string: udpin:127.0.0.1:PORT listens (clients send "
-        "first; PORT 0 picks a free one), udpout:127.0.0.1:PORT also sends to PORT from the "
-        "start (default: %(default)s)",
+        help="a link, repeatable; pymavlink-style: udpin:HOST:PORT or udp:HOST:PORT listen "
+        "(clients send first; PORT 0 picks a free one), udpout:HOST:PORT also sends to PORT "
+        "from the start, tcpin:HOST:PORT or tcp:HOST:PORT listen for TCP connections; "
+        f"loopback only (default: where the stack's SITL listens — {_DEFAULT_LINKS})",
+    )
+    a(
+        "--ready-file",
+        default=None,
+        metavar="PATH",
+        help="once listening, write PATH: JSON with the personality, the first link's "
+        "address and every link (for a parent process; default: none)",
     )
     a(
         "--clock",
@@ -116,9 +130,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="MESSAGE=HZ",
-        help="stream rate, repeatable; MESSAGE one of "
-        + ", ".join(_STREAM_NAMES)
-        + " (0 turns a stream off; ATTITUDE sets the lockstep tick)",
+        help="stream rate, repeatable; MESSAGE one of the personality's streams (sitl/streams.py:"
+        " ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, VISION_POSITION_ESTIMATE, ...; "
+        "0 turns a stream off; ATTITUDE sets the lockstep tick)",
     )
     a(
         "--vision-latency-ms",
@@ -200,18 +214,17 @@ def build_config(args: argparse.Namespace):
     """SitlConfig from parsed arguments; raises UserError naming the bad option."""
     from sitl.config import ConfigError, SitlConfig
     from sitl.personalities import PERSONALITIES
-    from sitl.personality import STREAM_PARAMS
+    from sitl.streams import BY_NAME
 
     personality = PERSONALITIES[args.personality]
     names = {spec.name for spec in personality.params}
 
     params: dict[str, float] = {}
     for name, hz in _pairs(args.rate, "--rate"):
-        if name not in STREAM_PARAMS:
-            raise UserError(
-                f"--rate {name}: unknown stream (expected one of {', '.join(_STREAM_NAMES)})"
-            )
-        params[STREAM_PARAMS[name]] = hz
+        if name not in personality.stream_rates:
+            streams = ", ".join(personality.stream_rates)
+            raise UserError(f"--rate {name}: unknown stream (expected one of {streams})")
+        params[BY_NAME[name].rate_param] = hz
     for flag, param in _PARAM_FLAGS.items():
         if getattr(args, flag) is None:
             continue
@@ -230,7 +243,8 @@ def build_config(args: argparse.Namespace):
             raise UserError(f"--start-ned {args.start_ned!r}: expected X,Y,Z in metres") from None
     try:
         return SitlConfig(
-            connection=args.connect, clock=args.clock, physics_dt_s=args.physics_dt_ms * 1e-3,
+            connections=tuple(args.connect), clock=args.clock,
+            physics_dt_s=args.physics_dt_ms * 1e-3,
             start=args.start, start_ned_m=start_ned, start_yaw_rad=math.radians(args.start_yaw_deg),
             seed=args.seed, personality=args.personality, airframe_path=args.airframe,
             noise=args.noise, wind=args.wind, params=params, duration_s=args.duration,
@@ -256,9 +270,28 @@ def run(args: argparse.Namespace) -> int:
     try:
         server.start()
     except OSError as exc:
-        raise UserError(f"--connect {args.connect}: cannot open: {exc.strerror}") from None
+        links = " ".join(args.connect) or f"the {args.personality} default links"
+        raise UserError(f"--connect {links}: cannot open: {exc.strerror}") from None
     try:
+        if args.ready_file:
+            _write_ready_file(args.ready_file, server)
         server.run()
     finally:
         server.close()
     return 0
+
+
+def _write_ready_file(path: str, server) -> None:
+    """The readiness record, written whole (to a temporary name, then renamed)."""
+    import json
+    import os
+
+    record = {"personality": server.personality.name, "address": list(server.address),
+              "links": server.links()}  # fmt: skip
+    tmp = f"{path}.tmp"
+    try:
+        with open(tmp, "w") as f:
+            json.dump(record, f)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise UserError(f"--ready-file {path}: cannot write: {exc.strerror}") from None
