@@ -19,6 +19,19 @@ ARDUPILOT_READY = {"GUID_OPTIONS": 8, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6,
 STALE_LATENCY_MS = 700.0  # older than the decoder's 0.5 s once it arrives
 STALE_WINDOW_S = 1.2  # long enough for the delayed vision to arrive
 GAINS = "gains/attitude-2int.json"
+# quadpilot at aa49d5a against personalities that behave like the real stacks (issue 13):
+VISION_REQUEST = pytest.mark.xfail(
+    strict=True,
+    reason="issue 12: preflight asks the flight "
+    "controller for VISION_* streams (PX4 FAILED, ArduPilot "
+    "DENIED: vision comes from the vision system's component)",
+)
+INT32_PARAM = pytest.mark.xfail(
+    strict=True,
+    reason="issue 12: PX4 sends EKF2_EV_CTRL (INT32) "
+    "byte-wise; preflight reads it as a float (~1e-45) and its "
+    "default is 0",
+)
 ANY_STACK = SITL.__class__(**{**SITL.__dict__, "autopilot": None})
 
 
@@ -47,6 +60,7 @@ def _failed(checks):
     return {name: c.fix for name, c in checks.items() if c.passed is False}
 
 
+@VISION_REQUEST
 @pytest.mark.parametrize("personality,params", [("ardupilot", ARDUPILOT_READY), ("px4", {})])
 def test_a_ready_vehicle_passes_every_check(gains, personality, params):
     checks = _preflight(gains, personality, params, vehicle=personality)
@@ -62,8 +76,10 @@ def test_a_ready_vehicle_passes_every_check(gains, personality, params):
          {"GUID_OPTIONS": "set GUID_OPTIONS 8"}),
         ("ardupilot", {**ARDUPILOT_READY, "GUID_TIMEOUT": 0.2},
          {"GUID_TIMEOUT": "set GUID_TIMEOUT 3"}),
-        ("px4", {"COM_OF_LOSS_T": 10.0}, {"COM_OF_LOSS_T": "set COM_OF_LOSS_T 1"}),
-        ("px4", {"EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"}),
+        pytest.param("px4", {"COM_OF_LOSS_T": 10.0}, {"COM_OF_LOSS_T": "set COM_OF_LOSS_T 1"},
+                     marks=INT32_PARAM),
+        pytest.param("px4", {"EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"},
+                     marks=INT32_PARAM),
         ("ardupilot", {"GUID_OPTIONS": 8},
          {"VISO_TYPE": "set VISO_TYPE 1", "EK3_SRC1_POSXY": "set EK3_SRC1_POSXY 6",
           "EK3_SRC1_VELXY": "set EK3_SRC1_VELXY 0", "EK3_SRC1_VELZ": "set EK3_SRC1_VELZ 0",
@@ -94,6 +110,7 @@ def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(gains):
     assert _failed(checks) == {"autopilot": "a gain file for attitude"}
 
 
+@VISION_REQUEST
 @pytest.mark.parametrize(
     "params,failed",
     [
@@ -106,6 +123,7 @@ def test_each_stream_check_fails(gains, params, failed):
     assert set(_failed(checks)) == failed
 
 
+@VISION_REQUEST
 def test_stale_vision_fails_as_bad_timestamps(gains):
     checks = _preflight(gains, "px4", {"VIS_LATENCY_MS": STALE_LATENCY_MS}, window_s=STALE_WINDOW_S)
     # Rejected vision leaves nothing to compare with the attitude either.
@@ -115,6 +133,7 @@ def test_stale_vision_fails_as_bad_timestamps(gains):
     assert "bad timestamps" in row.detail and row.fix.startswith("timestamps must increase")
 
 
+@VISION_REQUEST
 def test_command_exits_nonzero_and_prints_the_fix(capsys):
     params = {**ARDUPILOT_READY, "GUID_OPTIONS": 0}
     config = SitlConfig(connection="udpin:127.0.0.1:0", clock="realtime",

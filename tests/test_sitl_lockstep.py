@@ -95,10 +95,16 @@ class _Fuzzer:
             M.MAVLink_command_long_message(1, 1, 400, 0, nan, 0, 0, 0, 0, 0, 0),
             M.MAVLink_command_long_message(1, 1, 511, 0, 30, nan, 0, 0, 0, 0, 0),
             M.MAVLink_param_set_message(1, 1, b"SP_TIMEOUT_S", nan, 9),
+        ]
+        return bad[r.integers(len(bad))].pack(self.mav)
+
+    def _refused(self):
+        """Valid requests the vehicle refuses and answers: no bad packets (issue 16)."""
+        refused = [
             M.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9),
             M.MAVLink_param_set_message(1, 1, b"HOVER_THRUST", -3.0, 9),
         ]
-        return bad[r.integers(len(bad))].pack(self.mav)
+        return refused[self.rng.integers(len(refused))].pack(self.mav)
 
     def packet(self) -> tuple[bytes, bool]:
         r = self.rng
@@ -122,6 +128,8 @@ class _Fuzzer:
             return header + payload + b"\x00\x00", True
         if kind in (4, 5):  # valid framing, refused values
             return self._bad_values(), True
+        if kind == 6 and r.random() < 0.5:
+            return self._refused(), False
         # a setpoint for vehicle 7, valid otherwise: ignored, not an error
         msg = M.MAVLink_set_attitude_target_message(0, 7, 1, 3, [1, 0, 0, 0], 0, 0, 0, 1.0)
         return msg.pack(self.mav), False

@@ -8,7 +8,7 @@ import pytest
 
 from sitl.client import SitlClient
 from sitl.config import SitlConfig
-from sitl.personality import GENERIC
+from sitl.personalities.generic import GENERIC
 from sitl.testing import fly_lockstep, running_sitl
 from sitl.wire import mavlink as M
 
@@ -84,14 +84,15 @@ def test_params_list_read_set():
         pv = client.wait("PARAM_VALUE", where=lambda m: m.param_id == "SP_TIMEOUT_S")
         assert pv.param_value == pytest.approx(1.25) and server.params["SP_TIMEOUT_S"] == 1.25
 
-        # Out of range: refused, answered with the unchanged value, counted.
+        # Out of range: refused, answered with the unchanged value; a refused request,
+        # not a bad packet (issue 16).
         client.send(M.MAVLink_param_set_message(1, 1, b"SP_TIMEOUT_S", 1e6, 9))
         seen = []
         pv = client.wait("PARAM_VALUE", seen=seen, where=lambda m: m.param_id == "SP_TIMEOUT_S")
         assert pv.param_value == pytest.approx(1.25)
         texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
         assert any("SP_TIMEOUT_S" in t and "outside" in t for t in texts)
-        assert server.bad.counts["range"] == 1
+        assert server.refused_param_sets == 1 and server.bad.total == 0
 
 
 def test_timesync_answers_with_simulated_time():

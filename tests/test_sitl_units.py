@@ -13,7 +13,7 @@ from quadpilot.model import state as S
 from quadpilot.model.airframe import RPM_TO_RAD_S, load_airframe
 from quadpilot.model.plant import Plant
 from sitl.params import ParamError, ParamStore
-from sitl.personality import GENERIC
+from sitl.personalities.generic import GENERIC
 from sitl.sensors import WIND_PRESETS, Sensors
 from sitl.setpoints import BadSetpoint, from_actuator_control_target, from_attitude_target
 from sitl.transport import ConnectionStringError, parse_connection
@@ -106,12 +106,13 @@ def test_param_store_checks_name_range_and_finiteness():
 
 @pytest.mark.parametrize(
     "text",
-    ["udpin:10.0.0.1:14560", "tcp:127.0.0.1:5760", "udpin:127.0.0.1:x", "udpout:127.0.0.1:0"],
+    ["udpin:10.0.0.1:14560", "tcp:10.0.0.1:5760", "udpin:127.0.0.1:x", "udpout:127.0.0.1:0"],
 )
 def test_connection_strings_outside_loopback_or_malformed_are_refused(text):
     with pytest.raises(ConnectionStringError):
         parse_connection(text)
-    assert parse_connection("udpin:localhost:0") == ("udpin", "127.0.0.1", 0)
+    ep = parse_connection("udpin:localhost:0")
+    assert (ep.kind, ep.host, ep.port) == ("udpin", "127.0.0.1", 0)
 
 
 def test_gust_increments_have_the_paper_intensity_whatever_the_step():
