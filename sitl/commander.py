@@ -71,6 +71,7 @@ class Commander:
 
     def __init__(self, personality, vehicle, params, nav):
         self.boot_s = 0.0  # simulated time of the boot this commander runs in
+        self.failsafe = False  # a failsafe of the stack's own (HEARTBEAT CRITICAL)
         self.outgoing: list = []  # messages of the stack's own, drained by the server
         self.personality = personality
         self.vehicle = vehicle

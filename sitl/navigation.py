@@ -2,9 +2,11 @@
 
 The SITL has no GPS, so a stack has a position estimate only from vision: its
 personality's rules (``Personality.position_fault``: parameters and origin)
-must hold, and where the stack times out external vision
-(``Personality.vision_timeout_s``) a vision sample must have reached it that
-recently (ArduPilot AP_VisualOdom: 300 ms).  The vision system "reaches" the
+must hold, and where the stack times out external vision a vision sample must
+have reached it recently: within ``vision_timeout_s`` for the source to be
+healthy (ArduPilot AP_VisualOdom: 300 ms), within ``vision_timeout_s +
+dead_reckoning_s`` for the estimate to survive on the IMU alone (ArduPilot's
+EKF3 dead-reckons ≈ 8 s, measured).  The vision system "reaches" the
 flight controller when it sends a sample (after its latency; dropped samples
 never arrive).  A global position (GLOBAL_POSITION_INT) also needs the origin;
 home is where the vehicle was when it armed with a global position (as both
@@ -40,17 +42,19 @@ class Navigation:
     def vision_received(self, t_s: float) -> None:
         self.last_vision_s = t_s
 
-    def vision_fault(self, t_s: float) -> str | None:
+    def vision_fault(self, t_s: float, grace_s: float = 0.0) -> str | None:
+        """Why the vision source is not healthy now (None: it is)."""
         timeout_s = self.personality.vision_timeout_s
         if timeout_s is None:
             return None
-        if self.last_vision_s is None or t_s - self.last_vision_s > timeout_s:
+        if self.last_vision_s is None or t_s - self.last_vision_s > timeout_s + grace_s:
             return "no vision data"
         return None
 
     def position_fault(self, t_s: float) -> str | None:
         """Why there is no local position estimate now (None: there is one)."""
-        return self.vehicle.position_fault() or self.vision_fault(t_s)
+        grace_s = self.personality.dead_reckoning_s if self.last_vision_s is not None else 0.0
+        return self.vehicle.position_fault() or self.vision_fault(t_s, grace_s)
 
     def has_global_position(self, t_s: float) -> bool:
         return self.origin is not None and self.position_fault(t_s) is None

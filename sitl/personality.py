@@ -132,8 +132,10 @@ class Personality:
     # Component id of the vision system (None: vision is sent as the flight controller).
     vision_component: int | None = None
     vision_odometry_frame: int = M.MAV_FRAME_LOCAL_NED  # the vision system's ODOMETRY frame_id
-    # Seconds without vision data before the flight controller loses its position (None: never).
+    # Seconds without vision data before the vision source counts as unhealthy (None: never),
+    # and before the estimator's dead reckoning gives up the position.
     vision_timeout_s: float | None = None
+    dead_reckoning_s: float = 0.0
     attitude_timing: AttitudeTiming | None = None  # real-time ATTITUDE grid (None: exact)
     hover_learning: str = "param"  # sitl/hover.py: param | learn | estimate
     hover_learn_param: str | None = None  # learn: the parameter switching it (MOT_HOVER_LEARN)

@@ -276,14 +276,24 @@ def test_hover_thrust_is_learned_in_flight_as_mot_hover_learn_2_does():
     assert learned[0] == pytest.approx(0.39)
 
 
-def test_ekf_statustexts_when_the_position_appears_and_the_vision_stops():
-    with running_sitl(_config(**AP_VISION, **FAST_WAIT)) as (server, client):
+def test_vision_lost_dead_reckons_then_the_ekf_failsafe_lands():
+    with running_sitl(_config(z_m=-3.0, **AP_VISION, **FAST_WAIT)) as (server, client):
         msgs = _positioned(client)
+        assert client.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        lost_ms = fly_lockstep(client, lambda t: _att7(), 0.5)[-1].time_boot_ms
         server.params.set("VIS_DROP_PCT", 100.0)
-        msgs += fly_lockstep(client, lambda t: _att7(), 0.8)
+        after = fly_lockstep(client, lambda t: _att7(), 10.5)  # about 9.5 s without vision
+        hb = _heartbeat(client)
     texts = statustexts(msgs)
     assert "EKF3 IMU0 is using external nav data" in texts
-    assert "EKF3 IMU0 stopped aiding" in texts
+    variance_ms = next(m.time_boot_ms for i, m in enumerate(after) if m.get_type() == "ATTITUDE"
+                       and any(n.get_type() == "STATUSTEXT" and n.text == "EKF variance"
+                               for n in after[i + 1 : i + 8]))  # fmt: skip
+    assert 8.0 <= (variance_ms - lost_ms) * 1e-3 <= 8.6  # dead reckoning, then the failsafe
+    assert "EKF3 IMU0 stopped aiding" in statustexts(after)
+    dead_reckoned = [m for m in after if m.get_type() == "LOCAL_POSITION_NED"]
+    assert dead_reckoned[-1].time_boot_ms >= variance_ms - 200
+    assert (hb.custom_mode, hb.system_status) == (LAND, M.MAV_STATE_CRITICAL)
 
 
 # -- guided setpoints (the facts file's rules) ----------------------------------------

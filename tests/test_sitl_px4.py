@@ -321,6 +321,21 @@ def test_setpoint_loss_takes_the_loss_action(action, mode_name, armed):
         assert hb.system_status == M.MAV_STATE_CRITICAL and "failsafe POSCTL" in fired.text
 
 
+def test_vision_lost_in_flight_is_a_failsafe_that_descends_and_disarms():
+    hover = _airframe_hover()
+    with running_sitl(_config(**POSITIONED)) as (server, client):
+        assert _arm_in_offboard(client).result == M.MAV_RESULT_ACCEPTED
+        fly_lockstep(client, lambda t: _att(thrust=hover), 0.5)
+        server.params.set("VIS_DROP_PCT", 100.0)
+        msgs = fly_lockstep(client, lambda t: _att(thrust=hover), 2.0)  # 1.5 s without vision
+        descending = _heartbeat(client)
+        server.params.set("LOCKSTEP_WAIT_S", 0.001)
+        client.wait("STATUSTEXT", 20.0, where=lambda m: m.text == "Disarmed by landing")
+    assert "Failsafe activated" in statustexts(msgs)
+    assert descending.custom_mode == px4.custom_mode(*LAND)
+    assert descending.system_status == M.MAV_STATE_CRITICAL
+
+
 def test_hover_thrust_parameter_stays_while_the_estimator_learns_the_real_hover():
     hover = _airframe_hover()
     with running_sitl(_config(**POSITIONED, **FAST_WAIT)) as (server, client):

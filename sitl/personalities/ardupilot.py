@@ -42,7 +42,10 @@ each rule:
 * MOT_THST_HOVER starts at 0.39 and is learned in flight (MOT_HOVER_LEARN 2;
   sitl/hover.py); VISO_TYPE and GPS1_TYPE take effect only after a reboot;
 * EKF messages: "EKF3 IMU0/1 is using external nav data" when the position
-  appears, "EKF3 IMU0/1 stopped aiding" when the vision data stops;
+  appears; when the vision data stops the EKF dead-reckons ≈ 8 s (measured),
+  then "EKF3 IMU0/1 stopped aiding", "EKF variance" and, in a mode that
+  requires a position, the EKF failsafe: LAND (FS_EKF_ACTION 1), HEARTBEAT
+  CRITICAL;
 * parameters C-cast to float with their AP_Param types (PARAM_ENCODE_C_CAST;
   ardupilot_params.py); ATC_* present with their defaults;
 * vision from the vision system's own component 197, forwarded with its
@@ -253,7 +256,7 @@ class ArduPilotCommander(Commander):
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0
         if t_s <= self.boot_s:
             return base, M.MAV_STATE_BOOT
-        if v.in_failsafe:
+        if v.in_failsafe or self.failsafe:
             return base, M.MAV_STATE_CRITICAL
         return base, M.MAV_STATE_STANDBY if v.on_ground else M.MAV_STATE_ACTIVE
 
@@ -265,6 +268,7 @@ class ArduPilotCommander(Commander):
             self._mode, self._attitude_target = v.mode, False
         self._report_ekf(t_s)
         if not v.armed:
+            self.failsafe = False
             self._report_prearm(t_s)
             self._on_ground_since_s = None
             return
@@ -281,6 +285,11 @@ class ArduPilotCommander(Commander):
         elif self._positioned and not positioned:
             for core in EKF_CORES:
                 self.say("warning", f"EKF3 IMU{core} stopped aiding")
+            self.say("critical", "EKF variance")
+            v = self.vehicle
+            if v.armed and v.mode.needs_position and not self.failsafe:
+                self.failsafe = True
+                v.set_mode(self.personality.mode_by_name("LAND"), t_s)
         self._positioned = positioned
 
     def _report_prearm(self, t_s: float) -> None:
@@ -341,6 +350,7 @@ ARDUPILOT = Personality(
     vision_component=M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
     vision_odometry_frame=M.MAV_FRAME_LOCAL_FRD,
     vision_timeout_s=0.3,
+    dead_reckoning_s=8.0,
     texts=Texts(
         armed="Arming motors",
         disarmed="Disarming motors",

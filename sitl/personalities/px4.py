@@ -51,7 +51,10 @@ source, named at each rule:
 * setpoint loss in OFFBOARD for COM_OF_LOSS_T: COM_OBL_RC_ACT — 0 POSCTL,
   1 ALTCTL, 2 MANUAL, 5 AUTO.LOITER (the hold behaviour), 3 AUTO.RTL and
   4 AUTO.LAND (land where it is), 6 terminate and 7 disarm (motors off);
-* position: needs EKF2_EV_CTRL bit 0 and vision data within 1 s.
+* position: needs EKF2_EV_CTRL bit 0 and vision data within 1 s; losing it in
+  flight in OFFBOARD or a mode that needs it is a failsafe (measured): STATUSTEXT
+  "Failsafe activated", descend in AUTO.LAND (PX4's Descend shows as it),
+  HEARTBEAT CRITICAL, disarm after touchdown.
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ MODES = (
     Mode("ALTCTL", custom_mode(MAIN_ALTCTL), "hold", _MANUAL),
     Mode("POSCTL", custom_mode(MAIN_POSCTL), "hold", _MANUAL, needs_position=True),
     Mode("AUTO.LOITER", custom_mode(MAIN_AUTO, SUB_LOITER), "hold", _AUTO, needs_position=True),
-    Mode("AUTO.LAND", custom_mode(MAIN_AUTO, SUB_LAND), "land", _AUTO, needs_position=True),
+    Mode("AUTO.LAND", custom_mode(MAIN_AUTO, SUB_LAND), "land", _AUTO),  # also the Descend failsafe
     Mode("AUTO.RTL", custom_mode(MAIN_AUTO, SUB_RTL), "land", _AUTO, needs_position=True),
     # base flags of OFFBOARD follow the setpoint type (Px4Commander.heartbeat)
     Mode("OFFBOARD", custom_mode(MAIN_OFFBOARD), "offboard", M.MAV_MODE_FLAG_STABILIZE_ENABLED),
@@ -165,7 +168,7 @@ class Px4Commander(Commander):
         self._taken_off = False
         self._landed_since_s: float | None = None
         self._landing_announced = False
-        self.outgoing: list = []
+        self._positioned = False
 
     # -- what the modes need (ModeUtil/mode_requirements.cpp, offboardCheck.cpp) -----
 
@@ -275,7 +278,8 @@ class Px4Commander(Commander):
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | flags
         if v.armed:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-            return base, M.MAV_STATE_CRITICAL if v.in_failsafe else M.MAV_STATE_ACTIVE
+            failsafe = v.in_failsafe or self.failsafe
+            return base, M.MAV_STATE_CRITICAL if failsafe else M.MAV_STATE_ACTIVE
         if t_s <= self.boot_s:
             return base, M.MAV_STATE_UNINIT
         return base, M.MAV_STATE_STANDBY
@@ -291,13 +295,26 @@ class Px4Commander(Commander):
             self._landed_since_s = None
             if v.mode != self.after_disarm:
                 v.set_mode(self.after_disarm, t_s)  # disarmed: always allowed
+        if not v.armed:
+            self.failsafe = False
         self._was_armed = v.armed
+        self._position_failsafe(t_s)
         if v.armed:
             self._auto_disarm(t_s)
         landing = v.armed and v.mode.behaviour == "land"
         if landing and not self._landing_announced:
             self._gimbal_neutral()
         self._landing_announced = landing
+
+    def _position_failsafe(self, t_s: float) -> None:
+        v = self.vehicle
+        positioned = self.nav.position_fault(t_s) is None
+        lost, self._positioned = self._positioned and not positioned, positioned
+        needs = v.mode.needs_position or v.mode.behaviour == "offboard"
+        if lost and needs and v.armed and not v.on_ground and not self.failsafe:
+            self.failsafe = True
+            self.say("critical", "Failsafe activated")
+            v.set_mode(self.personality.mode_by_name("AUTO.LAND"), t_s)
 
     def _auto_disarm(self, t_s: float) -> None:
         v = self.vehicle
@@ -363,7 +380,7 @@ PX4 = Personality(
     ),  # fmt: skip
     param_encoding="bytewise",
     vision_component=M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
-    vision_timeout_s=1.0,
+    vision_timeout_s=1.0,  # a stand-in for EKF2's external-vision timeout
     attitude_timing=AttitudeTiming(
         grid_s=0.004, loop_s=0.0015, loop_jitter_s=0.001, tolerance_s=0.00045, publish_delay_s=0.002
     ),  # fmt: skip
