@@ -98,6 +98,8 @@ class SitlServer:
         trim = hover_trim(self.plant, "attitude")
         defaults = {s.name: s.default for s in p.params}
         fill = {p.hover_param: trim.u[3]} if math.isnan(defaults[p.hover_param]) else {}
+        if "MAV_SYS_ID" in defaults:  # PX4 reports its system id as a parameter
+            fill["MAV_SYS_ID"] = config.system_id
         self.params = ParamStore(p.params, {**fill, **config.param_overrides()})
         self._hover_eta = float(np.mean(trim.x[S.ETA]))
         self.sensors = Sensors(self.params, config.seed)
@@ -168,8 +170,8 @@ class SitlServer:
         self.vehicle.plant.warm_up()
         self.transport.open()
         for line in self.transport.describe():
-            log.info("SITL %s listening on %s", self.personality.name, line)
-        host, port = self.address
+            log.info("SITL %s link: %s", self.personality.name, line)
+        host, port = self.address  # the readiness line (``demo`` reads it; --ready-file too)
         log.info("SITL %s listening on %s:%d", self.personality.name, host, port)
 
     def links(self) -> list[dict]:

@@ -10,9 +10,12 @@ Setpoint loss: in an offboard mode, no valid setpoint for the personality's
 timeout (counted from the last setpoint, arming or mode entry, whichever is
 latest) triggers its loss action: generic — the hold mode (level, altitude
 held), FS_LAND_DELAY_S later land; ArduPilot — stay, level at the current
-yaw, climb rate 0; PX4 — COM_OBL_RC_ACT.  On touchdown in a land mode it
-disarms.  Disarmed, the motors are commanded to stop and setpoints are not
-flown (PX4 still counts them for its OFFBOARD pre-stream).
+yaw, climb rate 0; PX4 — COM_OBL_RC_ACT.  On the ground in a land mode it
+disarms after the personality's delay.  Armed on the ground, the motors give
+no thrust for the personality's spool-up time.  Disarmed, the motors are
+commanded to stop and setpoints are not flown.  Its own loops feed forward
+``hover_thrust`` (set by sitl/hover.py); the STATUSTEXTs of its events are the
+personality's ``texts``.
 
 Thrust: normalized thrust, or (ArduPilot, GUID_OPTIONS bit 3 clear) a climb
 rate flown by a vertical-speed P loop on top of the attitude loop.

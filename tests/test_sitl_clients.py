@@ -54,6 +54,8 @@ def test_every_client_sees_gapless_sequence_numbers():
         try:
             for _ in range(5):  # answers to ``client`` only, in between
                 client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS)
+                client.send(M.MAVLink_param_request_read_message(1, 1, b"SP_TIMEOUT_S", -1))
+                client.wait("PARAM_VALUE")
             seqs = {name: [] for name in ("client", "other")}
             deadline = time.monotonic() + 1.0
             while time.monotonic() < deadline:
