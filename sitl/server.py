@@ -502,11 +502,13 @@ class SitlServer:
         if (name == "SR_ATT_HZ" and self.config.clock == "lockstep" and not value > 0
                 and self.params[name] > 0):  # fmt: skip
             raise ParamError(f"{name} = {value!r}: ATTITUDE is the lockstep tick")
+        was_off = self.params[name] <= 0
         self.params.set(name, value)
         stream = next((s for s in self.scheduler.streams if s.rate_param == name), None)
         if stream is None:
             return
-        if name == "SR_ATT_HZ" and self.config.clock == "lockstep" and not self._clock_started:
+        first_tick = name == "SR_ATT_HZ" and was_off and not self._clock_started
+        if first_tick and self.config.clock == "lockstep":
             self.scheduler.due_now(stream, self.t_s)  # the first tick, before any time passes
         else:
             self.scheduler.reschedule(stream, self.t_s)

@@ -106,13 +106,14 @@ def test_posctl_needs_a_manual_control_source():
     with running_sitl(_config(start="ground", **POSITIONED)) as (_, client):
         assert _set_mode(client, px4.MAIN_POSCTL).result == M.MAV_RESULT_ACCEPTED  # disarmed
         fly_lockstep(client, lambda t: _att(thrust=0.0), 0.3)
+        disarmed = _heartbeat(client)
         refused = client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         client.send(M.MAVLink_manual_control_message(1, 0, 0, 0, 0, 0))  # a joystick
         accepted = client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         hb = _heartbeat(client, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert refused.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert accepted.result == M.MAV_RESULT_ACCEPTED
-    assert hb.base_mode == 209  # POSCTL armed: manual input, stabilized
+    assert (disarmed.base_mode, hb.base_mode) == (81, 209)  # manual input, stabilized
 
 
 def test_offboard_disarmed_is_always_allowed_and_arming_needs_a_recent_setpoint():
@@ -294,15 +295,19 @@ def test_reboot_restarts_the_clock_and_the_boot_mode():
 
 
 @pytest.mark.parametrize(
-    ("action", "mode_name", "armed"),
-    [(0, "POSCTL", True), (4, "OFFBOARD", False), (7, "OFFBOARD", False)],
-    ids=["position", "land", "disarm"],
-)
-def test_setpoint_loss_takes_the_loss_action(action, mode_name, armed):
-    """COM_OBL_RC_ACT; once disarmed (landed, or the disarm action) PX4 shows the mode
-    asked for last, OFFBOARD."""
-    config = _config(COM_OBL_RC_ACT=action, COM_DISARM_LAND=0.0, **POSITIONED)
+    ("action", "rc", "mode_name", "armed"),
+    [(0, True, "POSCTL", True), (0, False, "OFFBOARD", False), (4, False, "OFFBOARD", False),
+     (7, False, "OFFBOARD", False)],
+    ids=["position-with-rc", "position-without-rc", "land", "disarm"],
+)  # fmt: skip
+def test_setpoint_loss_takes_the_loss_action(action, rc, mode_name, armed):
+    """COM_OBL_RC_ACT; POSCTL needs a manual-control source, without one PX4 lands
+    (measured); once disarmed PX4 shows the mode asked for last, OFFBOARD."""
+    params = {"COM_RC_LOSS_T": 35.0} if rc else {}  # one MANUAL_CONTROL stays fresh
+    config = _config(COM_OBL_RC_ACT=action, COM_DISARM_LAND=0.0, **POSITIONED, **params)
     with running_sitl(config) as (server, client):
+        if rc:
+            client.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
         assert _arm_in_offboard(client).result == M.MAV_RESULT_ACCEPTED
         msgs = fly_lockstep(client, lambda t: _att(thrust=0.3432), 0.5)  # every tick answered
         last_sp_s = msgs[-1].time_boot_ms * 1e-3
@@ -310,14 +315,14 @@ def test_setpoint_loss_takes_the_loss_action(action, mode_name, armed):
         seen = []
         fired = client.wait("STATUSTEXT", 10.0, seen=seen, where=lambda m: "timeout" in m.text)
         t_fire_s = [m.time_boot_ms for m in seen if m.get_type() == "ATTITUDE"][-1] * 1e-3
-        if action == 4:
+        if not armed and action != 7:
             client.wait("STATUSTEXT", 20.0, where=lambda m: m.text == "Disarmed by landing")
         hb = _heartbeat(client, lambda m: bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) == armed
                         and (m.custom_mode != OFFBOARD) == armed)  # fmt: skip
     assert last_sp_s + 1.0 - 0.02 <= t_fire_s <= last_sp_s + 1.0 + 0.02  # COM_OF_LOSS_T
     assert mavutil.mode_string_v10(hb) == mode_name
     assert bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) == armed
-    if action == 0:
+    if rc:
         assert hb.system_status == M.MAV_STATE_CRITICAL and "failsafe POSCTL" in fired.text
 
 

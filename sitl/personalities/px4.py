@@ -51,6 +51,8 @@ source, named at each rule:
 * setpoint loss in OFFBOARD for COM_OF_LOSS_T: COM_OBL_RC_ACT — 0 POSCTL,
   1 ALTCTL, 2 MANUAL, 5 AUTO.LOITER (the hold behaviour), 3 AUTO.RTL and
   4 AUTO.LAND (land where it is), 6 terminate and 7 disarm (motors off);
+  POSCTL, ALTCTL and MANUAL only with a manual-control source, otherwise it
+  descends, lands and disarms (measured with COM_OBL_RC_ACT 0 and no RC);
 * position: needs EKF2_EV_CTRL bit 0 and vision data within 1 s; losing it in
   flight in OFFBOARD or a mode that needs it is a failsafe (measured): STATUSTEXT
   "Failsafe activated", descend in AUTO.LAND (PX4's Descend shows as it),
@@ -299,12 +301,21 @@ class Px4Commander(Commander):
             self.failsafe = False
         self._was_armed = v.armed
         self._position_failsafe(t_s)
+        self._manual_fallback(t_s)
         if v.armed:
             self._auto_disarm(t_s)
         landing = v.armed and v.mode.behaviour == "land"
         if landing and not self._landing_announced:
             self._gimbal_neutral()
         self._landing_announced = landing
+
+    def _manual_fallback(self, t_s: float) -> None:
+        """A failsafe into a manual mode without manual control descends instead."""
+        v = self.vehicle
+        manual = v.mode.name in ("MANUAL", "ALTCTL", "POSCTL")
+        if v.armed and v.in_failsafe and manual and not self._manual_control(t_s):
+            self.failsafe = True
+            v.set_mode(self.personality.mode_by_name("AUTO.LAND"), t_s)
 
     def _position_failsafe(self, t_s: float) -> None:
         v = self.vehicle
