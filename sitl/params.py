@@ -52,6 +52,22 @@ class ParamSpec:
         return self.type != REAL32
 
 
+def specs_from_table(rows) -> tuple[ParamSpec, ...]:
+    """ParamSpecs from rows (name, default, min, max, type, doc[, reboot])."""
+    return tuple(
+        ParamSpec(
+            name,
+            float(default),
+            float(low),
+            float(high),
+            doc,
+            type=kind,
+            reboot=bool(rest and rest[0]),
+        )  # fmt: skip
+        for name, default, low, high, kind, doc, *rest in rows
+    )
+
+
 def encode_value(spec: ParamSpec, value: float, encoding: str) -> tuple[float, int]:
     """(param_value, param_type) of a PARAM_VALUE for this encoding."""
     if encoding == "float":

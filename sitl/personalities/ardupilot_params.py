@@ -17,7 +17,7 @@ ground station or the SITL's controllers read.
 
 from __future__ import annotations
 
-from sitl.params import INT8, INT16, INT32, REAL32, ParamSpec
+from sitl.params import INT8, INT16, INT32, REAL32, specs_from_table
 
 _BIG = 1e9
 _F, _I8, _I16, _I32 = REAL32, INT8, INT16, INT32
@@ -167,15 +167,4 @@ _RC = tuple(
     for name, value in (("MIN", 1000), ("MAX", 2000), ("TRIM", 1500))
 )
 
-ARDUPILOT_PARAMS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(
-        row[0],
-        float(row[1]),
-        float(row[2]),
-        float(row[3]),
-        row[5],
-        type=row[4],
-        reboot=len(row) > 6 and row[6],
-    )  # fmt: skip
-    for row in (*_TABLE, *_RC)
-)
+ARDUPILOT_PARAMS = specs_from_table((*_TABLE, *_RC))

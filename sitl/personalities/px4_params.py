@@ -13,7 +13,7 @@ the simulation.
 
 from __future__ import annotations
 
-from sitl.params import INT32, REAL32, ParamSpec
+from sitl.params import INT32, REAL32, specs_from_table
 
 _BIG = 1e9
 
@@ -111,15 +111,4 @@ _TABLE = (
     ("MC_AIRMODE", 0, 0, 2, INT32, "air mode"),
 )
 
-PX4_PARAMS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(
-        row[0],
-        float(row[1]),
-        float(row[2]),
-        float(row[3]),
-        row[5],
-        type=row[4],
-        reboot=len(row) > 6 and row[6],
-    )  # fmt: skip
-    for row in _TABLE
-)
+PX4_PARAMS = specs_from_table(_TABLE)
