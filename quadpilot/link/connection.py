@@ -1,16 +1,34 @@
-"""The MAVLink link to one vehicle: connect, identify, command, stream, log.
+"""The MAVLink link to one vehicle: connect, identify, command, parameters, stream, log.
 
 pymavlink connection strings (``udpin:``, ``udpout:``, ``tcp:``, a serial
 device ``/dev/ttyUSB0,921600``).  ``open`` waits for the vehicle's heartbeat
-from the configured (system, component) id; afterwards only messages from
-the vehicle and the vision source are returned by ``poll`` — anything else is
-counted (``stats``): undecodable bytes as ``garbage``, other ids as
-``foreign``.  Our own HEARTBEAT (an onboard controller) goes out at 1 Hz of
-wall time from ``keepalive``.  Commands wait for their COMMAND_ACK with a
-bounded timeout; what arrives meanwhile is kept for the next ``poll``.
-Every message in and out is written to the ``.tlog`` (pymavlink's format:
-big-endian µs timestamp + the packet), readable by ``mavlogdump.py``.
-Nothing here opens a socket before ``open``.
+from the configured (system, component) id; afterwards ``poll`` returns only
+messages from the vehicle and vision messages from the vision source
+(``link.vision_source``).  Everything else is counted in ``stats`` and, if it
+says something, named in a rate-limited warning (``link.throttle``).
+
+Protocols, each as MAVLink specifies it:
+
+* commands (``link.commands``): resent with ``confirmation`` incremented,
+  ACKs matched by command and by us as their target, IN_PROGRESS waited
+  out, stale and duplicate ACKs never taken for a later command; a refusal
+  of something ``optional`` is a warning naming what will be missing.
+  Unrelated COMMAND_LONGs the vehicle sends us are answered UNSUPPORTED.
+* parameters (``link.params``): values decoded and encoded by
+  ``param_type`` in the vehicle's encoding (byte-wise or C cast), learnt
+  from AUTOPILOT_VERSION or, failing that, its autopilot type; ``set_param``
+  waits for the echoed PARAM_VALUE.
+* signing (``link.signing``): with a key, every packet out is signed and
+  every unsigned or wrongly signed packet in is refused and counted.
+
+Our own HEARTBEAT (an onboard controller) goes out at 1 Hz of wall time from
+``keepalive``; the vehicle's is timed (``heartbeat_age_s``), so a silent
+vehicle is noticed.  The socket's receive buffer is enlarged
+(``RECEIVE_BUFFER_BYTES``) so a pause of seconds does not drop ACKs queued
+behind the streams.  Every message in and out is written to the ``.tlog``
+(pymavlink's format: big-endian µs timestamp + the packet, readable by
+``mavlogdump.py``), stamped by ``tlog_clock`` (wall clock unless the caller
+supplies the vehicle's).  Nothing here opens a socket before ``open``.
 """
 
 from __future__ import annotations
@@ -18,25 +36,58 @@ from __future__ import annotations
 import collections
 import dataclasses
 import logging
+import math
 import select
+import socket
 import struct
 import time
+from collections.abc import Callable
 
+from quadpilot.link import params
+from quadpilot.link.commands import (
+    DOUBLE_ACKED_BY_AUTOPILOT,
+    AckHistory,
+    CommandTransaction,
+    RetryPolicy,
+    ack_is_for,
+    command_name,
+    result_name,
+)
+from quadpilot.link.params import ParamEncoding, ParamEncodingError, ParamValue
 from quadpilot.link.profiles import VehicleProfile
+from quadpilot.link.signing import SigningKey
+from quadpilot.link.throttle import WarningThrottle
+from quadpilot.link.vision_source import (
+    FLIGHT_CONTROLLER,
+    TAKEN,
+    VISION_MESSAGES,
+    VisionSource,
+)
 from quadpilot.link.wire import mavlink, mavutil
 
 log = logging.getLogger("quadpilot.link")
 
 M = mavlink
 HEARTBEAT_PERIOD_S = 1.0
+# A vehicle whose heartbeat is this old is lost: four or five missed 1 Hz
+# heartbeats (mavlink-devguide services/heartbeat.md).
+HEARTBEAT_LOSS_S = 5.0
 DEFAULT_HEARTBEAT_TIMEOUT_S = 10.0
 DEFAULT_COMMAND_TIMEOUT_S = 3.0
 DEFAULT_PARAM_TIMEOUT_S = 2.0
 PARAM_RETRY_S = 0.5
+CAPABILITIES_TIMEOUT_S = 1.5
+# 2 MiB holds ≈ 2500 small datagrams on Linux (≈ 830 bytes of kernel
+# accounting each): ≈ 6 s of PX4's ≈ 400 messages/s; the default 208 KiB
+# holds 256, 0.6 s.  The kernel caps it at net.core.rmem_max.
+RECEIVE_BUFFER_BYTES = 2 << 20
+DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
 FORCE_DISARM_MAGIC = 21196
+_INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason
+_MAVLINK2_SIGNED_FLAG = 0x01
 
 
 def message_id(name: str) -> int:
@@ -56,6 +107,22 @@ class CommandFailed(LinkError):
     pass
 
 
+class CommandRefused(CommandFailed):
+    """The vehicle answered with a result other than ACCEPTED (``ack`` holds it)."""
+
+    def __init__(self, text: str, ack):
+        super().__init__(text)
+        self.ack = ack
+
+
+class CommandTimeout(CommandFailed):
+    """No final COMMAND_ACK after every resend."""
+
+
+class ParamRefused(LinkError):
+    """PARAM_SET answered with a PARAM_VALUE that kept another value."""
+
+
 @dataclasses.dataclass
 class LinkStats:
     """Counters of what came in and went out (mutable runtime state)."""
@@ -64,6 +131,16 @@ class LinkStats:
     foreign: int = 0  # valid MAVLink from another (system, component)
     garbage: int = 0  # undecodable bytes or bad CRC
     sent: int = 0
+    unknown: int = 0  # well-framed messages outside our dialect (PX4 sends ids 8, 411)
+    unsigned: int = 0  # signing on: unsigned packets refused
+    bad_signature: int = 0  # signing on: wrong key, or a replayed timestamp
+    vision_from_fc: int = 0  # vision-type messages from the FC: its estimate, not vision
+    vision_other_source: int = 0  # of ``foreign``: vision from a sender not the vision source
+    acks_not_ours: int = 0  # COMMAND_ACKs addressed to another system or component
+    stale_acks: int = 0  # COMMAND_ACKs no command of ours waited for (duplicates, late)
+    resends: int = 0  # COMMAND_LONGs sent again for want of an ACK
+    commands_in: int = 0  # COMMAND_LONG/INT the vehicle sent us (answered UNSUPPORTED)
+    optional_refused: int = 0  # optional requests the vehicle refused or left unanswered
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,22 +163,43 @@ class VehicleLink:
         own_id: tuple[int, int] = OWN_ID,
         tlog_path: str | None = None,
         busy_poll: bool = False,
+        signing_key: SigningKey | None = None,
+        tlog_clock: Callable[[], float] = time.time,
+        retry: RetryPolicy = RetryPolicy(),  # noqa: B008 — frozen
+        receive_buffer_bytes: int = RECEIVE_BUFFER_BYTES,
     ):
+        """``vision_id`` None: vision from any component of the vehicle's system but the
+        FC's (the first to send); ``tlog_clock`` gives seconds since the epoch."""
         self.url = url
         self.busy_poll = busy_poll
         self.profile = profile
-        self.vehicle_id = vehicle_id
-        self.vision_id = vision_id or vehicle_id
-        self.own_id = own_id
+        self.vehicle_id = tuple(vehicle_id)
+        self._vision = VisionSource(self.vehicle_id, vision_id)
+        self.own_id = tuple(own_id)
         self.tlog_path = tlog_path
+        self.tlog_clock = tlog_clock
+        self.retry = retry
+        self.receive_buffer_bytes = receive_buffer_bytes
+        self._signing_key = signing_key
         self.stats = LinkStats()
         self.status: VehicleStatus | None = None
         self.statustexts: list[str] = []
+        self.capabilities: int | None = None  # AUTOPILOT_VERSION.capabilities, once seen
         self._conn = None
         self._tlog = None
         self._pending: collections.deque = collections.deque()
         self._next_heartbeat_s = 0.0
+        self._heartbeat_s: float | None = None
         self._autopilot: int | None = None
+        self._acks = AckHistory()
+        self._open_command: CommandTransaction | None = None
+        self._param_encoding: ParamEncoding | None = None
+        self._param_types: dict[str, int] = {}
+        self._warn = WarningThrottle(log)
+
+    def __repr__(self) -> str:
+        signed = "signed" if self._signing_key else "unsigned"
+        return f"VehicleLink({self.url!r}, {self.profile.name}, {signed})"
 
     # -- lifecycle --------------------------------------------------------------
 
@@ -115,6 +213,11 @@ class VehicleLink:
         except Exception as exc:  # pymavlink raises anything from ValueError to OSError
             raise LinkError(f"cannot open {self.url}: {exc}") from None
         self._conn.mav.robust_parsing = True
+        self._enlarge_receive_buffer()
+        if self._signing_key is not None:
+            # No allow_unsigned_callback: pymavlink refuses every unsigned packet.
+            self._conn.setup_signing(self._signing_key.secret, sign_outgoing=True)
+            log.info("MAVLink 2 signing on (key from %s)", self._signing_key.origin)
         if self.tlog_path:
             self._tlog = open(self.tlog_path, "wb")  # noqa: SIM115 — closed in close()
         self.keepalive(force=True)
@@ -122,9 +225,11 @@ class VehicleLink:
         while self.status is None:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                refused = self.stats.unsigned + self.stats.bad_signature
+                hint = " (signing refused its packets: does it have our key?)" if refused else ""
                 raise NoHeartbeat(
                     f"no heartbeat from system {self.vehicle_id[0]} component "
-                    f"{self.vehicle_id[1]} on {self.url} within {heartbeat_timeout_s:g} s"
+                    f"{self.vehicle_id[1]} on {self.url} within {heartbeat_timeout_s:g} s{hint}"
                 )
             self._pending.extend(self._read(min(remaining, HEARTBEAT_PERIOD_S)))
             self.keepalive()
@@ -133,6 +238,19 @@ class VehicleLink:
                 f"{self.url}: vehicle autopilot {self._autopilot} is not a "
                 f"{self.profile.name} vehicle (expected MAV_AUTOPILOT {self.profile.autopilot})"
             )
+        self._acks.double_acked |= DOUBLE_ACKED_BY_AUTOPILOT.get(self._autopilot, frozenset())
+
+    def _enlarge_receive_buffer(self) -> None:
+        port = getattr(self._conn, "port", None)
+        if not isinstance(port, socket.socket):
+            return  # serial: the tty driver's buffer
+        port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer_bytes)
+        granted = port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2  # Linux doubles it
+        if granted < self.receive_buffer_bytes:
+            log.warning(
+                "receive buffer %d bytes, asked %d (raise net.core.rmem_max): a pause in "
+                "reading may drop COMMAND_ACKs", granted, self.receive_buffer_bytes,
+            )  # fmt: skip
 
     def close(self) -> None:
         if self._conn is not None:
@@ -154,6 +272,22 @@ class VehicleLink:
         return self._autopilot
 
     @property
+    def vision_id(self) -> tuple[int, int] | None:
+        """The vision source: configured, or the first sender taken (None before it)."""
+        return self._vision.locked
+
+    @property
+    def heartbeat_age_s(self) -> float:
+        """Wall seconds since the vehicle's last heartbeat was read (inf before the first).
+
+        It grows only while the link is read (``poll``, a command): a caller
+        that polls and sees it pass ``HEARTBEAT_LOSS_S`` has lost the vehicle.
+        """
+        if self._heartbeat_s is None:
+            return math.inf
+        return time.monotonic() - self._heartbeat_s
+
+    @property
     def local_address(self) -> tuple[str, int] | None:
         """Our socket's address (UDP/TCP), e.g. to inject test traffic."""
         port = getattr(self._conn, "port", None)
@@ -161,6 +295,11 @@ class VehicleLink:
             return None
         host, number = port.getsockname()[:2]
         return ("127.0.0.1" if host == "0.0.0.0" else host), number
+
+    @staticmethod
+    def received_s(msg) -> float:
+        """When the link read ``msg`` (time.monotonic), e.g. to skip what queued before."""
+        return msg._quadpilot_received_s
 
     # -- traffic ----------------------------------------------------------------
 
@@ -198,6 +337,14 @@ class VehicleLink:
         """Return messages to the front of the queue, for the next ``poll``."""
         self._pending.extendleft(reversed(list(msgs)))
 
+    def _drain(self) -> None:
+        """Read what already waits in the socket into the queue, without waiting."""
+        for _ in range(DRAIN_MAX_READS):
+            msgs = self._read(0.0)
+            if not msgs:
+                return
+            self._pending.extend(msgs)
+
     def _read(self, timeout_s: float) -> list:
         """Accepted messages of the first datagram (or stream message) that has any.
 
@@ -215,7 +362,8 @@ class VehicleLink:
                 waited = True
                 self._wait(timeout_s)
                 continue
-            out = [m for m in msgs if self._accept(m)]
+            now = time.monotonic()
+            out = [m for m in msgs if self._accept(m, now)]
             if out:
                 return out
 
@@ -255,23 +403,81 @@ class VehicleLink:
         msgs = mav.parse_buffer(data) or []
         if mav.buf_len():
             self.stats.garbage += 1
-            log.warning("dropped a truncated MAVLink datagram (%d bytes)", mav.buf_len())
+            self._warn.warn("truncated", "dropped a truncated MAVLink datagram (%d bytes)",
+                            mav.buf_len())  # fmt: skip
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
         return msgs
 
-    def _accept(self, msg) -> bool:
+    # -- what is accepted ---------------------------------------------------------
+
+    def _accept(self, msg, now_s: float) -> bool:
+        """Count, act on and decide one incoming message (True: the caller's)."""
         kind = msg.get_type()
-        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
-            self.stats.garbage += 1
-            log.warning("dropped undecodable MAVLink data: %s", getattr(msg, "reason", kind))
+        if kind == "BAD_DATA":
+            self._reject_bad_data(msg)
+            return False
+        if kind.startswith("UNKNOWN"):
+            self.stats.unknown += 1
             return False
         source = (msg.get_srcSystem(), msg.get_srcComponent())
-        if source != self.vehicle_id and source != self.vision_id:
+        if kind in VISION_MESSAGES:
+            if not self._vision_taken(kind, source):
+                return False
+        elif source != self.vehicle_id:
             self.stats.foreign += 1
             return False
+        elif not self._from_vehicle(kind, msg, now_s):
+            return False
         self.stats.received += 1
+        msg._quadpilot_received_s = now_s
         self._log_packet(msg.get_msgbuf())
-        if kind == "HEARTBEAT" and source == self.vehicle_id:
+        return True
+
+    def _reject_bad_data(self, msg) -> None:
+        reason = getattr(msg, "reason", "")
+        if reason != _INVALID_SIGNATURE:
+            self.stats.garbage += 1
+            self._warn.warn("garbage", "dropped undecodable MAVLink data: %s", reason)
+            return
+        data = bytes(msg.data)
+        signed = len(data) > 2 and data[0] == M.PROTOCOL_MARKER_V2 and (
+            data[2] & _MAVLINK2_SIGNED_FLAG)  # fmt: skip
+        sender = f"{data[5]},{data[6]}" if len(data) > 6 and data[0] == M.PROTOCOL_MARKER_V2 \
+            else "?"  # fmt: skip
+        if signed:
+            self.stats.bad_signature += 1
+            self._warn.warn("bad_signature", "refused a packet from %s with a wrong signature "
+                            "(another key, or a replayed timestamp)", sender)  # fmt: skip
+        else:
+            self.stats.unsigned += 1
+            self._warn.warn("unsigned", "refused an unsigned packet from %s: signing is on",
+                            sender)  # fmt: skip
+
+    def _vision_taken(self, kind: str, source: tuple[int, int]) -> bool:
+        verdict = self._vision.classify(source)
+        if verdict == TAKEN:
+            return True
+        ids = f"{source[0]},{source[1]}"
+        if verdict == FLIGHT_CONTROLLER:
+            self.stats.vision_from_fc += 1
+            self._warn.warn(f"fc:{kind}", "%s from the flight controller (%s) is its own "
+                            "estimate, not vision: ignored", kind, ids)  # fmt: skip
+        else:
+            self.stats.foreign += 1
+            self.stats.vision_other_source += 1
+            taken = self._vision.locked
+            now_from = f"from {taken[0]},{taken[1]}" if taken else \
+                f"only from system {self.vehicle_id[0]}"  # fmt: skip
+            self._warn.warn(
+                f"vision:{ids}", "%s from %s ignored: vision is taken %s; pass --vision-id %s "
+                "to take it from there", kind, ids, now_from, ids,
+            )  # fmt: skip
+        return False
+
+    def _from_vehicle(self, kind: str, msg, now_s: float) -> bool:
+        """Act on the vehicle's own messages; False for those consumed here."""
+        if kind == "HEARTBEAT":
+            self._heartbeat_s = now_s
             self._autopilot = msg.autopilot
             self.status = VehicleStatus(
                 armed=bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED),
@@ -281,43 +487,134 @@ class VehicleLink:
         elif kind == "STATUSTEXT":
             self.statustexts.append(msg.text)
             log.info("vehicle: %s", msg.text)
+        elif kind == "AUTOPILOT_VERSION":
+            self.capabilities = msg.capabilities
+        elif kind == "COMMAND_ACK":
+            return self._ack_taken(msg, now_s)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command_to_us(msg)
+            return False
         return True
+
+    def _ack_taken(self, ack, now_s: float) -> bool:
+        """An ACK goes to the open command it answers; others are counted and dropped."""
+        if not ack_is_for(ack, self.own_id):
+            self.stats.acks_not_ours += 1
+            return False
+        tx = self._open_command
+        if tx is not None and ack.command == tx.command:
+            return True
+        self.stats.stale_acks += 1
+        line = self._acks.on_stale(ack, now_s)
+        if line:
+            log.warning("%s", line)
+        return False
+
+    def _command_to_us(self, msg) -> None:
+        """A command from the vehicle (PX4's gimbal manager 1000/1001 while landing).
+
+        Addressed to us exactly, it gets MAV_RESULT_UNSUPPORTED so the sender
+        stops resending; broadcast, it is ignored (the command protocol).
+        """
+        self.stats.commands_in += 1
+        name = command_name(msg.command)
+        if (msg.target_system, msg.target_component) == self.own_id:
+            self.send(M.MAVLink_command_ack_message(
+                msg.command, M.MAV_RESULT_UNSUPPORTED, 0, 0, *self.vehicle_id))  # fmt: skip
+            self._warn.warn(f"cmd_in:{msg.command}", "vehicle sent us %s: answered UNSUPPORTED",
+                            name)  # fmt: skip
 
     def _log_packet(self, buf) -> None:
         if self._tlog is not None:
-            usec = int(time.time() * 1e6) & ~3
+            usec = int(self.tlog_clock() * 1e6) & ~3
             self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
 
     # -- commands ---------------------------------------------------------------
 
-    def command(self, command: int, *params: float, timeout_s=DEFAULT_COMMAND_TIMEOUT_S):
-        """COMMAND_LONG to the vehicle; its COMMAND_ACK, or ``CommandFailed``."""
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(*self.vehicle_id, command, 0, *p))
-        deadline = time.monotonic() + timeout_s
-        name = M.enums["MAV_CMD"][command].name if command in M.enums["MAV_CMD"] else command
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise CommandFailed(f"{name}: no COMMAND_ACK from {self.url} in {timeout_s:g} s")
-            msgs = self._read(remaining)
-            for i, msg in enumerate(msgs):
-                if msg.get_type() == "COMMAND_ACK" and msg.command == command:
-                    self._pending.extend(msgs[i + 1 :])
-                    if msg.result != M.MAV_RESULT_ACCEPTED:
-                        result = M.enums["MAV_RESULT"][msg.result].name
-                        raise CommandFailed(f"{name} refused by the vehicle: {result}")
-                    return msg
-                self._pending.append(msg)
+    def command(self, command: int, *params: float, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
+                optional: bool = False, missing: str | None = None):  # fmt: skip
+        """COMMAND_LONG to the vehicle, resent until its final COMMAND_ACK; the ACK.
 
-    def set_message_rate(self, name: str, rate_hz: float) -> None:
-        """SET_MESSAGE_INTERVAL for a message by name; rate 0 turns the stream off."""
+        A refusal raises ``CommandRefused``, no answer ``CommandTimeout`` —
+        unless ``optional``: then a warning says what will be missing
+        (``missing``, default the command's effect) and the refusing ACK, or
+        None, is returned.
+        """
+        tx = self._exchange(command, params, timeout_s)
+        ack = tx.answer
+        if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
+            return ack
+        name = command_name(command)
+        if ack is None:
+            what = (f"{name}: still IN_PROGRESS, no final COMMAND_ACK" if tx.in_progress else
+                    f"{name}: no COMMAND_ACK") + f" from {self.url} in {timeout_s:g} s"  # fmt: skip
+        else:
+            what = f"{name} refused by the vehicle: {result_name(ack.result)}"
+        if not optional:
+            if ack is None:
+                raise CommandTimeout(what)
+            raise CommandRefused(what, ack)
+        self.stats.optional_refused += 1
+        log.warning("%s; continuing without %s", what, missing or f"what {name} would do")
+        return ack
+
+    def _exchange(self, command: int, params, timeout_s: float) -> CommandTransaction:
+        """One transaction of the command protocol, run to its answer or its end."""
+        self._drain()  # ACKs already waiting predate this command: stale, not its answer
+        now = time.monotonic()
+        tx = CommandTransaction(command, params, self.vehicle_id, now, now + timeout_s,
+                                self.retry, command in self._acks.double_acked)  # fmt: skip
+        self._open_command = tx
+        try:
+            self.send(tx.message(now))
+            while not tx.done:
+                now = time.monotonic()
+                wait_s = tx.wait_s(now)
+                if wait_s <= 0:
+                    step = tx.on_timeout(now)
+                    if step != "resend":
+                        break
+                    self.stats.resends += 1
+                    log.info("%s: no COMMAND_ACK yet, sending again (confirmation %d)",
+                             tx.name, tx.sends)  # fmt: skip
+                    self.send(tx.message(now))
+                    continue
+                for msg in self._read(wait_s):
+                    if msg.get_type() == "COMMAND_ACK":  # _accept passes only this command's
+                        tx.on_ack(msg, time.monotonic())
+                    else:
+                        self._pending.append(msg)
+                self.keepalive()
+        finally:
+            self._open_command = None
+        if tx.answer is not None:
+            self._acks.record(tx, time.monotonic())
+        return tx
+
+    def last_ack(self, command: int):
+        """The latest COMMAND_ACK of ``command`` addressed to us, including a late second one."""
+        return self._acks.latest.get(command)
+
+    def set_message_rate(self, name: str, rate_hz: float, optional: bool = False) -> bool:
+        """SET_MESSAGE_INTERVAL for a message by name; rate 0 turns the stream off.
+
+        True if accepted; with ``optional`` a refusal is a warning naming the
+        stream that will be missing.
+        """
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1
-        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, message_id(name), interval_us)
+        missing = f"{name} at {rate_hz:g} Hz" if rate_hz > 0 else f"turning {name} off"
+        ack = self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, message_id(name), interval_us,
+                           optional=optional, missing=missing)  # fmt: skip
+        return ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
 
-    def request_message(self, name: str) -> None:
-        """REQUEST_MESSAGE: one sample now (e.g. the state before a lockstep clock starts)."""
-        self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name))
+    def request_message(self, name: str, optional: bool = False) -> bool:
+        """REQUEST_MESSAGE: one sample now (e.g. the state before a lockstep clock starts).
+
+        True if accepted; with ``optional`` a refusal is a warning.
+        """
+        ack = self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name), optional=optional,
+                           missing=f"a {name} sample now")  # fmt: skip
+        return ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
 
     def arm(self) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -350,11 +647,8 @@ class VehicleLink:
                 if remaining <= 0:
                     raise LinkError(f"no {name} from {self.url} within {timeout_s:g} s")
                 if request:
-                    try:
-                        self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name),
-                                     timeout_s=min(remaining, PARAM_RETRY_S))  # fmt: skip
-                    except CommandFailed:
-                        pass
+                    self._exchange(M.MAV_CMD_REQUEST_MESSAGE, (message_id(name),),
+                                   min(remaining, PARAM_RETRY_S))  # fmt: skip
                 msgs = list(self._pending)
                 self._pending.clear()
                 msgs += self._read(max(0.0, min(deadline - time.monotonic(), PARAM_RETRY_S)))
@@ -367,36 +661,118 @@ class VehicleLink:
         finally:
             self._pending.extend(kept)
 
-    def read_param(self, name: str, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S) -> float | None:
-        """A parameter's value (PARAM_REQUEST_READ, retried), None if the vehicle has none."""
-        deadline = time.monotonic() + timeout_s
-        kept = []
-        try:
-            while time.monotonic() < deadline:
-                self.send(M.MAVLink_param_request_read_message(
-                    *self.vehicle_id, name.encode(), -1))  # fmt: skip
-                retry = min(time.monotonic() + PARAM_RETRY_S, deadline)
-                while time.monotonic() < retry:
-                    for msg in self._read(retry - time.monotonic()):
-                        if msg.get_type() == "PARAM_VALUE" and _param_id(msg) == name:
-                            return float(msg.param_value)
-                        kept.append(msg)
-            return None
-        finally:
-            self._pending.extend(kept)
-
     def set_origin(self, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> None:
-        """SET_GPS_GLOBAL_ORIGIN (the EKF's origin without GPS); waits for GPS_GLOBAL_ORIGIN."""
+        """SET_GPS_GLOBAL_ORIGIN (the EKF's origin without GPS), then GPS_GLOBAL_ORIGIN.
+
+        The origin is read back with REQUEST_MESSAGE: ArduPilot answers the
+        set only the first time after boot (and never if GPS set it).
+        """
         self.send(M.MAVLink_set_gps_global_origin_message(
             self.vehicle_id[0], ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM,
             int(time.time() * 1e6)))  # fmt: skip
-        self.wait_for("GPS_GLOBAL_ORIGIN", timeout_s)
+        self.wait_for("GPS_GLOBAL_ORIGIN", timeout_s, request=True)
 
     def target(self) -> tuple[int, int]:
         return self.vehicle_id
 
+    # -- parameters ---------------------------------------------------------------
 
-def _param_id(msg) -> str:
-    raw = msg.param_id
-    text = raw.decode("ascii", "replace") if isinstance(raw, bytes | bytearray) else str(raw)
-    return text.rstrip("\x00")
+    @property
+    def param_encoding(self) -> ParamEncoding:
+        """How the vehicle packs integer parameters: from AUTOPILOT_VERSION (requested
+        once), else by its autopilot type (``link.params``)."""
+        if self._param_encoding is None:
+            if self.capabilities is None:
+                try:
+                    self.wait_for("AUTOPILOT_VERSION", CAPABILITIES_TIMEOUT_S, request=True)
+                except LinkError:
+                    pass
+            declared = None if self.capabilities is None else \
+                params.encoding_from_capabilities(self.capabilities)  # fmt: skip
+            if declared is not None:
+                self._param_encoding = ParamEncoding(declared, "AUTOPILOT_VERSION capabilities")
+            else:
+                fallback = params.encoding_for_autopilot(self._autopilot)
+                why = "no AUTOPILOT_VERSION" if self.capabilities is None else \
+                    "AUTOPILOT_VERSION declares no encoding"  # fmt: skip
+                self._param_encoding = dataclasses.replace(
+                    fallback, source=f"{fallback.source} ({why})"
+                )
+            log.info("parameters: %s encoding, from %s", self._param_encoding.kind,
+                     self._param_encoding.source)  # fmt: skip
+        return self._param_encoding
+
+    def read_param(self, name: str, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S):
+        """A parameter's value, int or float by its type (PARAM_REQUEST_READ, retried);
+        None if the vehicle has none."""
+        value = self.read_param_value(name, timeout_s)
+        return None if value is None else value.value
+
+    def read_param_value(self, name: str, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S):
+        """The ``ParamValue`` (value and MAV_PARAM_TYPE), or None if not answered."""
+        encoding = self.param_encoding
+        request = M.MAVLink_param_request_read_message(*self.vehicle_id, name.encode(), -1)
+        msg = self._param_exchange(name, request, timeout_s)
+        return None if msg is None else self._decode_param(msg, encoding)
+
+    def set_param(self, name: str, value: float, timeout_s: float = DEFAULT_PARAM_TIMEOUT_S,
+                  param_type: int | None = None) -> ParamValue:  # fmt: skip
+        """PARAM_SET in the vehicle's encoding; the echoed value (``ParamRefused`` if it
+        differs, ``LinkError`` if none came).  The type is read first unless given."""
+        encoding = self.param_encoding
+        if param_type is None:
+            param_type = self._param_types.get(name)
+        if param_type is None:
+            current = self.read_param_value(name, timeout_s)
+            if current is None:
+                raise LinkError(f"PARAM_SET {name}: the vehicle has no such parameter")
+            param_type = current.param_type
+        try:
+            field = params.encode(value, param_type, encoding.kind)
+        except ParamEncodingError as exc:
+            raise LinkError(f"PARAM_SET {name} = {value!r}: {exc}") from None
+        msg = M.MAVLink_param_set_message(*self.vehicle_id, name.encode(), field, param_type)
+        wanted = params.decode(struct.pack("<f", field), param_type, encoding.kind)
+        echo = None
+        for _ in range(2):  # a PARAM_VALUE already on its way may carry the old value
+            reply = self._param_exchange(name, msg, timeout_s)
+            if reply is None:
+                break
+            echo = self._decode_param(reply, encoding)
+            if echo.value == wanted:
+                return echo
+        if echo is None:
+            raise LinkError(f"PARAM_SET {name}: no PARAM_VALUE from {self.url} "
+                            f"within {timeout_s:g} s")  # fmt: skip
+        raise ParamRefused(f"PARAM_SET {name} = {value!r}: the vehicle kept {echo.value!r}")
+
+    def _param_exchange(self, name: str, request, timeout_s: float):
+        """Send ``request`` every PARAM_RETRY_S until a PARAM_VALUE named ``name`` comes."""
+        self._drain()  # a PARAM_VALUE already waiting predates this request
+        self._pending = collections.deque(
+            m for m in self._pending
+            if not (m.get_type() == "PARAM_VALUE" and params.param_id(m) == name))  # fmt: skip
+        deadline = time.monotonic() + timeout_s
+        kept = []
+        try:
+            while time.monotonic() < deadline:
+                self.send(request)
+                retry = min(time.monotonic() + PARAM_RETRY_S, deadline)
+                while time.monotonic() < retry:
+                    for msg in self._read(retry - time.monotonic()):
+                        if msg.get_type() == "PARAM_VALUE" and params.param_id(msg) == name:
+                            return msg
+                        kept.append(msg)
+                self.keepalive()
+            return None
+        finally:
+            self._pending.extend(kept)
+
+    def _decode_param(self, msg, encoding: ParamEncoding) -> ParamValue:
+        name = params.param_id(msg)
+        try:
+            value = params.decode(params.raw_value_field(msg), msg.param_type, encoding.kind)
+        except ParamEncodingError as exc:
+            raise LinkError(f"PARAM_VALUE {name}: {exc}") from None
+        self._param_types[name] = msg.param_type
+        return ParamValue(name, value, msg.param_type)

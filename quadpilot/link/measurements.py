@@ -5,10 +5,19 @@ VISION_POSITION_ESTIMATE (X Y Z NED), ODOMETRY (velocity in body FRD when
 child_frame_id is MAV_FRAME_BODY_FRD) and VISION_SPEED_ESTIMATE (NED
 velocity, rotated into body axes with the latest attitude: v_frd = Rᵀ v_ned).
 Each stream's timestamp (s, the sender's clock) must increase: an equal one
-is a duplicate, a smaller one out of order; a vision value older than
-``max_age_s`` behind the latest attitude is stale; a non-finite field is
-rejected.  Every rejection raises ``Rejected`` with a one-line reason and is
-counted per reason in ``rejected``.
+is a duplicate, a smaller one out of order, and one more than
+``max_forward_jump_s`` plus the wall time since the stream's last sample
+ahead is a time jump (one spoofed ATTITUDE 4·10⁶ s ahead would otherwise
+make every genuine sample after it "out of order"); a vision value older
+than ``max_age_s`` behind the latest attitude is stale; a non-finite field
+is rejected.  Every rejection raises ``Rejected`` with a one-line reason and
+is counted per reason in ``rejected``.
+
+A stream that really moved its clock (a vehicle that rebooted, a first
+sample that was the spoofed one) sends a run of samples on the far side of
+the check, each consistent with the one before; after ``RESYNC_AFTER_S`` of
+wall time of such a run the stream is re-anchored at it (counted in
+``resyncs``).
 """
 
 from __future__ import annotations
@@ -16,6 +25,8 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+import time
+from collections.abc import Callable
 from types import MappingProxyType
 
 import numpy as np
@@ -26,6 +37,11 @@ ATTITUDE, POSITION, VELOCITY = "attitude", "vision_position", "body_velocity"
 VELOCITY_SOURCES = ("ODOMETRY", "VISION_SPEED_ESTIMATE")
 MAV_FRAME_BODY_FRD = 12
 DEFAULT_MAX_AGE_S = 0.5
+# Beyond the wall time that passed: a stream's clock may run ahead of ours by
+# this much between two samples (lockstep runs faster than real time, one
+# tick per sample; a real link cut advances both clocks alike).
+DEFAULT_MAX_FORWARD_JUMP_S = 1.0
+RESYNC_AFTER_S = 1.0
 
 
 class Rejected(ValueError):
@@ -51,12 +67,16 @@ class Measurement:
 class MeasurementDecoder:
     """Runtime state of decoding: the last timestamp per stream and the latest attitude."""
 
-    def __init__(self, velocity_source: str = "ODOMETRY", max_age_s: float = DEFAULT_MAX_AGE_S):
+    def __init__(self, velocity_source: str = "ODOMETRY", max_age_s: float = DEFAULT_MAX_AGE_S,
+                 max_forward_jump_s: float = DEFAULT_MAX_FORWARD_JUMP_S,
+                 clock: Callable[[], float] = time.monotonic):  # fmt: skip
         if velocity_source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity source {velocity_source!r}: expected one of "
                              f"{', '.join(VELOCITY_SOURCES)}")  # fmt: skip
         self.velocity_source = velocity_source
         self.max_age_s = max_age_s
+        self.max_forward_jump_s = max_forward_jump_s
+        self.clock = clock
         self._decoders = {
             "ATTITUDE": self._attitude,
             "VISION_POSITION_ESTIMATE": self._vision_position,
@@ -65,8 +85,11 @@ class MeasurementDecoder:
             ),
         }
         self._last_time_s: dict[str, float] = {}
+        self._last_wall_s: dict[str, float] = {}
+        self._run: dict[str, tuple[float, float]] = {}  # kind -> (wall start, latest time)
         self.attitude: Measurement | None = None
         self.rejected: collections.Counter[str] = collections.Counter()
+        self.resyncs: collections.Counter[str] = collections.Counter()
 
     def handles(self, msg_type: str) -> bool:
         return msg_type in self._decoders
@@ -74,29 +97,52 @@ class MeasurementDecoder:
     def decode(self, msg) -> Measurement:
         """The measurement in ``msg`` (a type ``handles``), or raise ``Rejected``."""
         kind = msg.get_type()
+        now_s = self.clock()
         try:
             m = self._decoders[kind](msg)
-            self._check_time(kind, m)
+            self._check_time(kind, m, now_s)
         except Rejected as exc:
             self.rejected[exc.reason] += 1
             raise
         self._last_time_s[kind] = m.time_s
+        self._last_wall_s[kind] = now_s
+        self._run.pop(kind, None)
         if m.kind == ATTITUDE:
             self.attitude = m
         return m
 
-    def _check_time(self, kind: str, m: Measurement) -> None:
+    def _check_time(self, kind: str, m: Measurement, now_s: float) -> None:
         last = self._last_time_s.get(kind)
         if last is not None and m.time_s == last:
             raise Rejected("duplicate", f"{kind}: duplicate timestamp {m.time_s:.6f} s")
-        if last is not None and m.time_s < last:
+        if last is not None and m.time_s < last and not self._resynced(kind, m, now_s):
             raise Rejected(
                 "out_of_order", f"{kind}: timestamp {m.time_s:.6f} s before {last:.6f} s"
             )
+        if last is not None and m.time_s > last:
+            allowed_s = self.max_forward_jump_s + (now_s - self._last_wall_s[kind])
+            if m.time_s - last > allowed_s and not self._resynced(kind, m, now_s):
+                raise Rejected("time_jump", f"{kind}: timestamp {m.time_s:.6f} s jumps "
+                               f"{m.time_s - last:.3f} s ahead of {last:.6f} s "
+                               f"(> {allowed_s:.3f} s)")  # fmt: skip
         if m.kind != ATTITUDE and self.attitude is not None:
             age_s = self.attitude.time_s - m.time_s
             if age_s > self.max_age_s:
                 raise Rejected("stale", f"{kind}: {age_s:.3f} s older than the attitude")
+
+    def _resynced(self, kind: str, m: Measurement, now_s: float) -> bool:
+        """True once a run of consistent samples past the check has lasted RESYNC_AFTER_S."""
+        run = self._run.get(kind)
+        consistent = run is not None and 0 < m.time_s - run[1] <= (
+            self.max_forward_jump_s + now_s - run[0])  # fmt: skip
+        if not consistent:
+            self._run[kind] = (now_s, m.time_s)
+            return False
+        self._run[kind] = (run[0], m.time_s)
+        if now_s - run[0] < RESYNC_AFTER_S:
+            return False
+        self.resyncs[kind] += 1
+        return True
 
     def _attitude(self, msg) -> Measurement:
         values = {"phi": msg.roll, "theta": msg.pitch, "psi": msg.yaw,

@@ -1,0 +1,56 @@
+"""MAVLink 2 signing keys: the 32-byte secret, read from a file, never printed.
+
+MAVLink 2 signs each packet with the first 48 bits of
+SHA-256(secret key + header + payload + CRC + link id + timestamp); the key
+is 32 bytes (mavlink-devguide ``guide/message_signing.md``).  A key file
+holds those 32 bytes in one of two forms:
+
+* exactly 32 bytes of binary, e.g. ``head -c 32 /dev/urandom > key``;
+* 64 hexadecimal digits (one line, surrounding whitespace ignored), e.g.
+  ``python -c "import secrets; print(secrets.token_hex(32))" > key``.
+
+Anything else is a one-line ``SigningKeyError`` that names the file and its
+size, never its content.  ``SigningKey`` keeps the bytes out of ``repr`` so
+the key cannot reach a log by accident.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import string
+
+KEY_BYTES = 32
+MAX_FILE_BYTES = 4 * KEY_BYTES  # hex with generous whitespace
+
+
+class SigningKeyError(ValueError):
+    """A key file that cannot be read or is not a 32-byte key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SigningKey:
+    secret: bytes = dataclasses.field(repr=False)
+    origin: str = "key"  # where it came from, for people (a path), never the bytes
+
+    def __post_init__(self):
+        if len(self.secret) != KEY_BYTES:
+            raise SigningKeyError(f"{self.origin}: a signing key is {KEY_BYTES} bytes, "
+                                  f"got {len(self.secret)}")  # fmt: skip
+
+
+def load_signing_key(path: str) -> SigningKey:
+    """The key in file ``path`` (32 raw bytes or 64 hex digits)."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise SigningKeyError(f"signing key {path}: {exc.strerror}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise SigningKeyError(f"signing key {path}: more than {MAX_FILE_BYTES} bytes, not a key")
+    if len(data) == KEY_BYTES:
+        return SigningKey(data, path)
+    text = data.strip()
+    if len(text) == 2 * KEY_BYTES and all(chr(c) in string.hexdigits for c in text):
+        return SigningKey(bytes.fromhex(text.decode("ascii")), path)
+    raise SigningKeyError(f"signing key {path}: {len(data)} bytes; expected {KEY_BYTES} bytes "
+                          f"of binary or {2 * KEY_BYTES} hex digits")  # fmt: skip
