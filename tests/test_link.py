@@ -3,12 +3,15 @@ rejection rules, setpoint encoding checked by the SITL's own decoders, and a
 fake vehicle on a real UDP socket (127.0.0.1) for identification, foreign ids,
 truncated datagrams, timeouts and the .tlog."""
 
+import dataclasses
 import math
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
+from fake_vehicle import FakeVehicle
 
 from quadpilot.link.connection import NoHeartbeat, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
@@ -178,3 +181,78 @@ def test_no_heartbeat_is_a_clear_error_naming_the_url():
             VehicleLink(url, SITL).open(heartbeat_timeout_s=SHORT_TIMEOUT_S)
     finally:
         fake.close()
+
+
+ANY_STACK = dataclasses.replace(SITL, autopilot=None)
+SILENT_S = 0.3
+
+
+def test_a_silent_vehicle_is_noticed_by_its_heartbeat_age():
+    """aa49d5a kept the last heartbeat forever: a SIGKILLed SITL went unnoticed for 600 s."""
+    with FakeVehicle() as fake:
+        link = VehicleLink(fake.url, ANY_STACK)
+        link.open(heartbeat_timeout_s=5.0)
+        try:
+            assert link.heartbeat_age_s < 5.0
+            fake.heartbeats = False
+            while link.poll(0.2):  # read what was already on its way
+                pass
+            silent_since = time.monotonic()
+            link.poll(SILENT_S)
+            assert link.heartbeat_age_s >= time.monotonic() - silent_since
+            assert link.status is not None  # the last state is still known, but old
+            fake.heartbeats = True
+            deadline = time.monotonic() + 5.0
+            while link.heartbeat_age_s >= SILENT_S and time.monotonic() < deadline:
+                link.poll(0.05)
+            assert link.heartbeat_age_s < SILENT_S  # back
+        finally:
+            link.close()
+
+
+def test_tlog_timestamps_come_from_the_supplied_clock(tmp_path):
+    """Issue 16: in lockstep the tlog must read in vehicle time; aa49d5a used time.time()."""
+    vehicle_epoch_s = [1_700_000_000.0]
+
+    def vehicle_clock():
+        vehicle_epoch_s[0] += 0.01
+        return vehicle_epoch_s[0]
+
+    tlog = tmp_path / "flight.tlog"
+    with FakeVehicle() as fake:
+        link = VehicleLink(fake.url, ANY_STACK, tlog_path=str(tlog), tlog_clock=vehicle_clock)
+        link.open(heartbeat_timeout_s=5.0)
+        link.close()
+    reader = mavutil.mavlink_connection(str(tlog))
+    stamps = []
+    while (m := reader.recv_msg()) is not None:
+        stamps.append(m._timestamp)
+    reader.close()
+    assert len(stamps) >= 2
+    assert stamps == pytest.approx([1_700_000_000.0 + 0.01 * (i + 1) for i in range(len(stamps))],
+                                   abs=1e-5)  # fmt: skip
+
+
+def test_the_origin_is_read_back_when_the_set_is_not_answered():
+    """ArduPilot answers SET_GPS_GLOBAL_ORIGIN with GPS_GLOBAL_ORIGIN only the first time
+    after boot, never if GPS set the origin (this fake: never); REQUEST_MESSAGE 49 returns
+    the current one.  aa49d5a waited for the set's answer: "no GPS_GLOBAL_ORIGIN within 3 s"."""
+    origin = M.MAVLink_gps_global_origin_message(-353632610, 1491652300, 584000, 0)
+
+    def ardupilot_origin(fake, cmd):
+        if cmd.command == M.MAV_CMD_REQUEST_MESSAGE and int(cmd.param1) == 49:
+            fake.ack(cmd)
+            fake.send(origin)
+            return True
+        return False
+
+    with FakeVehicle(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA, on_command=ardupilot_origin) as fake:
+        link = VehicleLink(fake.url, ANY_STACK)
+        link.open(heartbeat_timeout_s=5.0)
+        try:
+            link.set_origin()
+            link.set_origin()  # the second time only the read-back answers
+            sets = [m for m in fake.received if m.get_type() == "SET_GPS_GLOBAL_ORIGIN"]
+            assert len(sets) == 2
+        finally:
+            link.close()
