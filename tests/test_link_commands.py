@@ -93,7 +93,8 @@ def test_an_ack_to_another_client_is_not_ours():
 
 
 def test_in_progress_waits_for_the_final_ack_without_resending():
-    """aa49d5a took IN_PROGRESS for the answer and failed the command."""
+    """aa49d5a took IN_PROGRESS for the answer and failed the command.  The final ACK comes
+    after the caller's timeout: progress ACKs extend the wait."""
 
     def slow(fake, cmd):
         fake.ack(cmd, M.MAV_RESULT_IN_PROGRESS, progress=10)
@@ -103,7 +104,7 @@ def test_in_progress_waits_for_the_final_ack_without_resending():
     with FakeVehicle(on_command=slow) as fake:
         link = _open(fake)
         try:
-            assert link.command(ARM, 1).result == M.MAV_RESULT_ACCEPTED
+            assert link.command(ARM, 1, timeout_s=LATE_S / 2).result == M.MAV_RESULT_ACCEPTED
             assert len(fake.commands(ARM)) == 1 and link.stats.resends == 0
         finally:
             link.close()

@@ -14,9 +14,8 @@ import time
 import pytest
 from fake_vehicle import FakeVehicle
 
-from quadpilot.link.connection import VehicleLink
+from quadpilot.link.connection import LinkError, VehicleLink
 from quadpilot.link.profiles import SITL
-from quadpilot.link.vision_source import VisionSourceError
 from quadpilot.link.wire import mavlink as M
 
 OPEN_S = 5.0
@@ -84,5 +83,8 @@ def test_vision_from_an_unconfigured_id_is_counted_and_named_once_a_second(caplo
 
 
 def test_the_fc_cannot_be_configured_as_the_vision_source():
-    with pytest.raises(VisionSourceError, match="197"):
-        VehicleLink("udpout:127.0.0.1:9", ANY_STACK, vision_id=(1, 1))
+    """A one-line LinkError from open(), before any socket: ``--vision-id 1,1`` is a mistake."""
+    link = VehicleLink("udpout:127.0.0.1:9", ANY_STACK, vision_id=(1, 1))
+    with pytest.raises(LinkError, match="197"):
+        link.open(heartbeat_timeout_s=0.1)
+    assert link._conn is None

@@ -8,7 +8,9 @@ COMMAND_ACK.target_system / target_component are the sender of the command
 (0 where a stack leaves them unset, as MAVLink 1 ACKs do), so an ACK a
 vehicle sends to a ground station on the same link is not ours
 (``ack_is_for``).  MAV_RESULT_IN_PROGRESS means "still running": no more
-resends, and a longer wait for the final ACK.
+resends, and the wait for the final ACK runs ``in_progress_wait_s`` from the
+latest progress ACK, past the caller's timeout if need be (the vehicle is
+evidently alive and working).
 
 Duplicates.  PX4 v1.16 answers DO_SET_MODE twice: mavlink_receiver ACKs
 ACCEPTED on receipt, then the commander ACKs its real result (PX4 PR #27343,
@@ -18,7 +20,7 @@ PX4, learned from a second ACK to a command sent once) the transaction
 waits ``DOUBLE_ACK_WINDOW_S`` after the first ACK and takes the later one as
 the answer.  Any other ACK that arrives with no transaction open for its
 command is stale: it is counted and never taken as the answer to a later
-command (the connection drops stale ACKs of a command before sending it).
+command (the connection reads what already waits before it sends one).
 """
 
 from __future__ import annotations
@@ -117,18 +119,22 @@ class CommandTransaction:
         """How long to read before the next decision (resend, give up, settle)."""
         return max(0.0, min(self._next_s, self.deadline_s) - now_s)
 
-    def on_ack(self, ack, now_s: float) -> None:
-        if ack.result == M.MAV_RESULT_IN_PROGRESS:
-            if self.answer is None:
+    def on_ack(self, ack, now_s: float) -> bool:
+        """Take an ACK of this command addressed to us; False if it is a stale extra."""
+        if self.answer is None:
+            if ack.result == M.MAV_RESULT_IN_PROGRESS:
                 self.in_progress = True
                 self._next_s = now_s + self.policy.in_progress_wait_s
-            return
-        if self.answer is None:
+                self.deadline_s = max(self.deadline_s, self._next_s)
+                return True
             self.answer = ack
             self._next_s = now_s + DOUBLE_ACK_WINDOW_S  # only read if double_acked
-        else:  # the second ACK of a double-acked command is the real answer
-            self.answer = ack
+            return True
+        if self.double_acked and not self._settled and ack.result != M.MAV_RESULT_IN_PROGRESS:
+            self.answer = ack  # the second ACK of a double-acked command is the real answer
             self._settled = True
+            return True
+        return False
 
     def on_timeout(self, now_s: float) -> str:
         """After ``wait_s`` passed: "resend", "settled" (answer stands) or "expired"."""
@@ -148,15 +154,13 @@ class AckHistory:
     # command -> (time answered, transmissions, the ACK taken)
     answered: dict[int, tuple[float, int, object]] = dataclasses.field(default_factory=dict)
     latest: dict[int, object] = dataclasses.field(default_factory=dict)  # command -> last ACK
-    stale: int = 0  # ACKs with no transaction open for their command
 
     def record(self, tx: CommandTransaction, now_s: float) -> None:
         self.answered[tx.command] = (now_s, tx.sends, tx.answer)
         self.latest[tx.command] = tx.answer
 
     def on_stale(self, ack, now_s: float) -> str | None:
-        """Count an ACK no transaction waits for; a line to log if it says something new."""
-        self.stale += 1
+        """An ACK no transaction waits for: a line to log if it says something new."""
         self.latest[ack.command] = ack
         previous = self.answered.get(ack.command)
         if previous is None:

@@ -62,6 +62,7 @@ from quadpilot.link.vision_source import (
     TAKEN,
     VISION_MESSAGES,
     VisionSource,
+    VisionSourceError,
 )
 from quadpilot.link.wire import mavlink, mavutil
 
@@ -174,7 +175,9 @@ class VehicleLink:
         self.busy_poll = busy_poll
         self.profile = profile
         self.vehicle_id = tuple(vehicle_id)
-        self._vision = VisionSource(self.vehicle_id, vision_id)
+        self._vision_config = vision_id
+        self._vision: VisionSource | None = None  # made by open(), which checks it
+        self._fc_estimates_seen: set[str] = set()
         self.own_id = tuple(own_id)
         self.tlog_path = tlog_path
         self.tlog_clock = tlog_clock
@@ -205,6 +208,10 @@ class VehicleLink:
 
     def open(self, heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S) -> None:
         """Connect and wait for the vehicle's heartbeat (``NoHeartbeat`` naming the URL)."""
+        try:
+            self._vision = VisionSource(self.vehicle_id, self._vision_config)
+        except VisionSourceError as exc:
+            raise LinkError(str(exc)) from None
         try:
             self._conn = mavutil.mavlink_connection(
                 self.url, source_system=self.own_id[0], source_component=self.own_id[1],
@@ -274,7 +281,7 @@ class VehicleLink:
     @property
     def vision_id(self) -> tuple[int, int] | None:
         """The vision source: configured, or the first sender taken (None before it)."""
-        return self._vision.locked
+        return self._vision_config if self._vision is None else self._vision.locked
 
     @property
     def heartbeat_age_s(self) -> float:
@@ -458,10 +465,12 @@ class VehicleLink:
         if verdict == TAKEN:
             return True
         ids = f"{source[0]},{source[1]}"
-        if verdict == FLIGHT_CONTROLLER:
+        if verdict == FLIGHT_CONTROLLER:  # normal (PX4 streams its ODOMETRY): said once
             self.stats.vision_from_fc += 1
-            self._warn.warn(f"fc:{kind}", "%s from the flight controller (%s) is its own "
-                            "estimate, not vision: ignored", kind, ids)  # fmt: skip
+            if kind not in self._fc_estimates_seen:
+                self._fc_estimates_seen.add(kind)
+                log.info("%s from the flight controller (%s) is its own estimate, not vision: "
+                         "ignored (counted in vision_from_fc)", kind, ids)  # fmt: skip
         else:
             self.stats.foreign += 1
             self.stats.vision_other_source += 1
@@ -580,10 +589,10 @@ class VehicleLink:
                     self.send(tx.message(now))
                     continue
                 for msg in self._read(wait_s):
-                    if msg.get_type() == "COMMAND_ACK":  # _accept passes only this command's
-                        tx.on_ack(msg, time.monotonic())
-                    else:
+                    if msg.get_type() != "COMMAND_ACK":  # _accept passes only this command's
                         self._pending.append(msg)
+                    elif not tx.on_ack(msg, time.monotonic()):
+                        self.stats.stale_acks += 1
                 self.keepalive()
         finally:
             self._open_command = None
