@@ -159,13 +159,14 @@ class FakeVehicle:
 
         self.M = mavlink
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.vision = mavlink.MAVLink(None, srcSystem=1, srcComponent=197)  # its own component
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
         self.peer = None
 
-    def send(self, msg):
-        self.sock.sendto(msg.pack(self.mav), self.peer)
+    def send(self, msg, mav=None):
+        self.sock.sendto(msg.pack(mav or self.mav), self.peer)
 
     def connect(self, timeout_s=30.0):
         ready, _, _ = select.select([self.sock], [], [], timeout_s)
@@ -183,11 +184,12 @@ class FakeVehicle:
             t_us = round(k * period * 1e6)
             while time.perf_counter() < next_t:
                 pass
-            self.send(M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0))
+            vision = M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0)
+            self.send(vision, self.vision)
             zeros = [0.0] * 6
             self.send(M.MAVLink_odometry_message(
                 t_us, 1, 12, 0, 0, START_Z_M, [1, 0, 0, 0], *zeros, [0] * 21, [0] * 21, 0, 0, 0
-            ))  # fmt: skip
+            ), self.vision)  # fmt: skip
             sent = time.perf_counter()
             self.send(M.MAVLink_attitude_message(t_us // 1000, 0, 0, 0, 0, 0, 0))
             next_t += period

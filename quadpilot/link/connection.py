@@ -78,9 +78,10 @@ DEFAULT_COMMAND_TIMEOUT_S = 3.0
 DEFAULT_PARAM_TIMEOUT_S = 2.0
 PARAM_RETRY_S = 0.5
 CAPABILITIES_TIMEOUT_S = 1.5
-# 2 MiB holds ≈ 2500 small datagrams on Linux (≈ 830 bytes of kernel
-# accounting each): ≈ 6 s of PX4's ≈ 400 messages/s; the default 208 KiB
-# holds 256, 0.6 s.  The kernel caps it at net.core.rmem_max.
+# Asking 2 MiB (Linux grants twice that, for its bookkeeping) holds ≈ 5000
+# small datagrams: ≈ 12 s of PX4's ≈ 400 messages/s; the default 208 KiB
+# holds 256, 0.6 s (scripts/bench_link_buffer.py).  The kernel caps it at
+# net.core.rmem_max.
 RECEIVE_BUFFER_BYTES = 2 << 20
 DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
