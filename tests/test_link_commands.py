@@ -224,8 +224,8 @@ QUEUED = 1500  # 3.7 s of PX4's ≈ 400 messages/s; the default buffer holds 256
 @pytest.mark.skipif(_rmem_max() < RECEIVE_BUFFER_BYTES,
                     reason="net.core.rmem_max below the buffer the link asks for")  # fmt: skip
 def test_a_pause_in_reading_loses_nothing_that_queued():
-    """aa49d5a left SO_RCVBUF at its default: after a 1.4 s pause between preflight and
-    start-up the ACKs behind the streams were dropped by the kernel."""
+    """aa49d5a left SO_RCVBUF at its default (256 datagrams here): after a 1.4 s pause
+    between preflight and start-up the socket was full and the kernel dropped the ACK."""
     with FakeVehicle() as fake:
         link = _open(fake)
         try:
@@ -239,9 +239,11 @@ def test_a_pause_in_reading_loses_nothing_that_queued():
                 packet.time_boot_ms = i + 1
                 blaster.sendto(bytes(packet.pack(codec)), link.local_address)
             blaster.close()
-            got = 0
+            assert link.command(ARM, 1).result == M.MAV_RESULT_ACCEPTED
+            assert link.stats.resends == 0  # the ACK behind the backlog was not dropped
+            got = []
             while msgs := link.poll(0.2):
-                got += sum(m.get_type() == "ATTITUDE" for m in msgs)
-            assert got == QUEUED
+                got += [m.time_boot_ms for m in msgs if m.get_type() == "ATTITUDE"]
+            assert got == list(range(1, QUEUED + 1))  # the backlog kept, in order, for the caller
         finally:
             link.close()
