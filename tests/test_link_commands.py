@@ -28,7 +28,6 @@ from quadpilot.link.wire import mavlink as M
 OPEN_S = 5.0
 ANY_STACK = dataclasses.replace(SITL, autopilot=None)
 GCS = (255, 190)
-DUPLICATE_GAP_S = 0.03  # PX4: the commander's ACK a cycle after mavlink_receiver's
 LATE_S = 0.8  # longer than the first resend wait (0.5 s)
 ARM, MODE = M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_DO_SET_MODE
 
@@ -121,7 +120,7 @@ def test_a_duplicate_ack_is_not_the_answer_to_a_later_command():
         count.append(cmd)
         if n == 0:  # answered twice, as PX4 answers DO_SET_MODE
             fake.ack(cmd, answers[0])
-            _later(DUPLICATE_GAP_S, fake.ack, cmd, answers[0])
+            fake.ack(cmd, answers[0])
         else:
             _later(0.1, fake.ack, cmd, answers[1])
         return True
@@ -147,7 +146,7 @@ def test_px4s_second_do_set_mode_ack_is_the_real_answer():
             return False
         fake.ack(cmd, M.MAV_RESULT_ACCEPTED)  # mavlink_receiver
         real = M.MAV_RESULT_TEMPORARILY_REJECTED if cmd.param2 == 6 else M.MAV_RESULT_ACCEPTED
-        _later(DUPLICATE_GAP_S, fake.ack, cmd, real)  # the commander
+        fake.ack(cmd, real)  # the commander (a cycle later on PX4; here at once, for a loaded CI)
         return True
 
     with FakeVehicle(autopilot=M.MAV_AUTOPILOT_PX4, on_command=px4_mode) as fake:

@@ -578,23 +578,24 @@ class VehicleLink:
         try:
             self.send(tx.message(now))
             while not tx.done:
-                now = time.monotonic()
-                wait_s = tx.wait_s(now)
-                if wait_s <= 0:
-                    step = tx.on_timeout(now)
-                    if step != "resend":
-                        break
-                    self.stats.resends += 1
-                    log.info("%s: no COMMAND_ACK yet, sending again (confirmation %d)",
-                             tx.name, tx.sends)  # fmt: skip
-                    self.send(tx.message(now))
-                    continue
-                for msg in self._read(wait_s):
+                # Past a wait, one more read of what already waits: a decision (resend,
+                # settle, give up) is taken only when nothing that came in time is unread.
+                msgs = self._read(tx.wait_s(time.monotonic()))
+                for msg in msgs:
                     if msg.get_type() != "COMMAND_ACK":  # _accept passes only this command's
                         self._pending.append(msg)
                     elif not tx.on_ack(msg, time.monotonic()):
                         self.stats.stale_acks += 1
                 self.keepalive()
+                now = time.monotonic()
+                if msgs or tx.done or tx.wait_s(now) > 0:
+                    continue
+                if tx.on_timeout(now) != "resend":
+                    break
+                self.stats.resends += 1
+                log.info("%s: no COMMAND_ACK yet, sending again (confirmation %d)",
+                         tx.name, tx.sends)  # fmt: skip
+                self.send(tx.message(now))
         finally:
             self._open_command = None
         if tx.answer is not None:
