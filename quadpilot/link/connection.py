@@ -64,7 +64,7 @@ from quadpilot.link.vision_source import (
     VisionSource,
     VisionSourceError,
 )
-from quadpilot.link.wire import mavlink, mavutil
+from quadpilot.link.wire import FORCE_DISARM_MAGIC, mavlink, mavutil, param_id
 
 log = logging.getLogger("quadpilot.link")
 
@@ -87,7 +87,6 @@ DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
-FORCE_DISARM_MAGIC = 21196
 _INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason
 _MAVLINK2_SIGNED_FLAG = 0x01
 
@@ -762,7 +761,7 @@ class VehicleLink:
         self._drain()  # a PARAM_VALUE already waiting predates this request
         self._pending = collections.deque(
             m for m in self._pending
-            if not (m.get_type() == "PARAM_VALUE" and params.param_id(m) == name))  # fmt: skip
+            if not (m.get_type() == "PARAM_VALUE" and param_id(m.param_id) == name))  # fmt: skip
         deadline = time.monotonic() + timeout_s
         kept = []
         try:
@@ -771,7 +770,7 @@ class VehicleLink:
                 retry = min(time.monotonic() + PARAM_RETRY_S, deadline)
                 while time.monotonic() < retry:
                     for msg in self._read(retry - time.monotonic()):
-                        if msg.get_type() == "PARAM_VALUE" and params.param_id(msg) == name:
+                        if msg.get_type() == "PARAM_VALUE" and param_id(msg.param_id) == name:
                             return msg
                         kept.append(msg)
                 self.keepalive()
@@ -780,7 +779,7 @@ class VehicleLink:
             self._pending.extend(kept)
 
     def _decode_param(self, msg, encoding: ParamEncoding) -> ParamValue:
-        name = params.param_id(msg)
+        name = param_id(msg.param_id)
         try:
             value = params.decode(params.raw_value_field(msg), msg.param_type, encoding.kind)
         except ParamEncodingError as exc:

@@ -147,10 +147,3 @@ def raw_value_field(msg) -> bytes:
     header_len = M.HEADER_LEN_V2 if buf[0] == M.PROTOCOL_MARKER_V2 else M.HEADER_LEN_V1
     payload_len = buf[1]
     return buf[header_len : header_len + min(payload_len, 4)].ljust(4, b"\0")
-
-
-def param_id(msg) -> str:
-    """PARAM_VALUE.param_id as text (16 chars, NUL-padded unless exactly 16)."""
-    raw = msg.param_id
-    text = raw.decode("ascii", "replace") if isinstance(raw, bytes | bytearray) else str(raw)
-    return text.rstrip("\x00")
