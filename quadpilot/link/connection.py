@@ -287,8 +287,9 @@ class VehicleLink:
     def heartbeat_age_s(self) -> float:
         """Wall seconds since the vehicle's last heartbeat was read (inf before the first).
 
-        It grows only while the link is read (``poll``, a command): a caller
-        that polls and sees it pass ``HEARTBEAT_LOSS_S`` has lost the vehicle.
+        Heartbeats are seen only while the link is read (``poll``, a command):
+        a caller that keeps polling and sees this pass ``HEARTBEAT_LOSS_S`` has
+        lost the vehicle.
         """
         if self._heartbeat_s is None:
             return math.inf
@@ -529,7 +530,8 @@ class VehicleLink:
         name = command_name(msg.command)
         if (msg.target_system, msg.target_component) == self.own_id:
             self.send(M.MAVLink_command_ack_message(
-                msg.command, M.MAV_RESULT_UNSUPPORTED, 0, 0, *self.vehicle_id))  # fmt: skip
+                msg.command, M.MAV_RESULT_UNSUPPORTED, 0, 0,
+                msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
             self._warn.warn(f"cmd_in:{msg.command}", "vehicle sent us %s: answered UNSUPPORTED",
                             name)  # fmt: skip
 
