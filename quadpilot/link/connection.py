@@ -625,7 +625,7 @@ class VehicleLink:
         True if accepted; with ``optional`` a refusal is a warning.
         """
         ack = self.command(M.MAV_CMD_REQUEST_MESSAGE, message_id(name), optional=optional,
-                           missing=f"a {name} sample now")  # fmt: skip
+                           missing=f"one {name} sample now")  # fmt: skip
         return ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
 
     def arm(self) -> None:
