@@ -18,13 +18,14 @@ import math
 
 import numpy as np
 
+from quadpilot.errors import UserError
 from quadpilot.metrics import TrackingMetrics, vehicle_metrics
 
 TRACKING = "tracking"
 MEASURED = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
 
 
-class FlightLogError(ValueError):
+class FlightLogError(UserError, ValueError):
     """A log file that is not a quadpilot flight log."""
 
 
@@ -87,7 +88,7 @@ def _number(text) -> float:
 
 
 class FlightLogWriter:
-    """Appends rows to a CSV file (opened by ``open``, flushed on ``close``)."""
+    """Appends rows to a CSV file (opened by ``open`` or the first row, flushed on ``close``)."""
 
     def __init__(self, path: str, meta: dict, names: list[str]):
         self.path, self.meta, self.names = path, meta, names
@@ -101,9 +102,15 @@ class FlightLogWriter:
         self._csv.writerow(self.names)
 
     def write(self, row: list) -> None:
+        if self._file is None:
+            self.open()
         # repr: the shortest text that reads back to the same float (a lossless log).
         self._csv.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v)
                             for v in row])  # fmt: skip
+
+    def flush(self) -> None:
+        if self._file is not None:
+            self._file.flush()
 
     def close(self) -> None:
         if self._file is not None:
@@ -113,8 +120,11 @@ class FlightLogWriter:
 
 def read_flight_log(path: str) -> FlightData:
     """A log written by ``FlightLogWriter``; ``FlightLogError`` naming what is wrong."""
+    if str(path).endswith(".tlog"):
+        raise FlightLogError(f"{path}: a MAVLink telemetry log; this reads the flight.csv "
+                             "that fly --log and demo write beside it")  # fmt: skip
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             first = f.readline()
             if not first.startswith("# "):
                 raise FlightLogError(f"{path}: first line is not '# {{json}}' metadata")
@@ -122,6 +132,8 @@ def read_flight_log(path: str) -> FlightData:
             reader = csv.reader(f)
             names = next(reader)
             rows = [r for r in reader if r]
+    except UnicodeDecodeError:
+        raise FlightLogError(f"{path}: not text, so not a flight.csv (a .tlog renamed?)") from None
     except (OSError, StopIteration, json.JSONDecodeError, csv.Error) as exc:
         raise FlightLogError(f"{path}: cannot read flight log: {exc}") from None
     for key in ("input_names", "trim_u", "input_limits"):

@@ -3,7 +3,7 @@ echo, and the highest attitude rate sustained without a missed tick.
 
 1. Tick compute (one stacked filter update for position, velocity and attitude + servo
    + predict), median and p99 in µs, with one OpenBLAS thread and with the
-   library's default, in this process (quadpilot.loop.limit_blas_threads).
+   library's default, in this process (quadpilot.commands.fly.limit_blas_threads).
 2. Latency: this process plays the vehicle on a UDP socket on 127.0.0.1,
    sending VISION_POSITION_ESTIMATE, ODOMETRY and ATTITUDE each period in
    real time; a companion subprocess on one link socket answers each
@@ -53,7 +53,7 @@ WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion wai
 
 
 def _gains():
-    from quadpilot.design.gainfile import load_gains
+    from quadpilot.gainfile import load_gains
     from quadpilot.model.airframe import load_airframe
 
     return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
@@ -61,14 +61,14 @@ def _gains():
 
 def bench_compute(threads: int | None, ticks: int) -> dict:
     """Per-tick filter + servo time with ``threads`` BLAS threads (None: default)."""
+    from quadpilot.commands.fly import limit_blas_threads
     from quadpilot.control.servo import ServoLaw
     from quadpilot.estimate.kalman import StateEstimator
-    from quadpilot.loop import limit_blas_threads
 
     limit_blas_threads(threads or os.cpu_count())
     g = _gains()
     est, servo = StateEstimator(g), ServoLaw(g)
-    est.reset(g["trim_x"])
+    est.reset(g.trim_x)
     rng = np.random.default_rng(SEED)
     ref = np.zeros(len(g.tracked_names))
     times = []
@@ -80,6 +80,7 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
         est.update(dict(zip(("X", "Y", "Z", "u", "v", "w", "P", "Q", "R"), z)))
         u = servo.command(est.x_dev, ref)
         est.predict(u)
+        est.catch_up()
         times.append(time.perf_counter() - t0)
     us = np.array(times[WARMUP_TICKS:]) * 1e6
     return {"threads": threads or os.cpu_count(), "median_us": float(np.median(us)),
@@ -105,20 +106,23 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
               busy_poll: bool) -> None:  # fmt: skip
     """Answer ticks 0..total_ticks-1: echo blocks with bare pymavlink, loop blocks
     with the FlightLoop on the same socket; exits at tick ``total_ticks``."""
+    from quadpilot.autopilot import Autopilot, SupervisorLimits
+    from quadpilot.commands.fly import BLAS_THREADS, limit_blas_threads
+    from quadpilot.link.adapter import SetpointAdapter
     from quadpilot.link.connection import VehicleLink
     from quadpilot.link.profiles import SITL
     from quadpilot.link.setpoints import Setpoint, encode
-    from quadpilot.loop import BLAS_THREADS, FlightLoop, LoopConfig, limit_blas_threads
-    from quadpilot.reference.spec import parse_trajectory
+    from quadpilot.loop import FlightLoop
 
     limit_blas_threads(BLAS_THREADS)
     g = _gains()
     link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL, busy_poll=busy_poll)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
-    hover = Setpoint("direct", tuple(g["trim_u"]))
-    loop = FlightLoop(link, g, lambda p: parse_trajectory("hold", start_ned_m=p),
-                      LoopConfig(attitude_timeout_s=5.0, vision_timeout_s=5.0))  # fmt: skip
+    hover = Setpoint("direct", tuple(g.trim_u))
+    limits = SupervisorLimits(attitude_timeout_s=5.0, vision_timeout_s=5.0)
+    loop = FlightLoop(link, Autopilot(g, "hold", limits=limits),
+                      adapter=SetpointAdapter(SITL, g.interface, g.input_row))  # fmt: skip
     period_ms, loop_k0 = 1000.0 / rate_hz, None
     tick_msgs = []  # this tick's vision and velocity, which come before its ATTITUDE
     while True:
@@ -144,9 +148,10 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
         loop.run((end_k - loop_k0) * period_ms / 1000.0, wall_timeout_s=wall_s)
         if end_k >= total_ticks:
             break
-    ticks = [r[-1] for r in loop.rows]
+    ticks = loop.record().columns["tick_us"]
     print(json.dumps({"loop_ticks": len(ticks), "tick_us_median": float(np.median(ticks)),
                       "tick_us_p99": float(np.percentile(ticks, 99))}))  # fmt: skip
+    loop.close()
     link.close()
 
 
@@ -173,7 +178,11 @@ class FakeVehicle:
         if not ready:
             raise RuntimeError("companion did not connect")
         _, self.peer = self.sock.recvfrom(65535)
-        self.send(self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3))
+        self.send(self.heartbeat())
+
+    def heartbeat(self):
+        """Armed, in the SITL profile's OFFBOARD (custom mode 1)."""
+        return self.M.MAVLink_heartbeat_message(2, 0, 128 | 1, 1, 4, 3)
 
     def ticks(self, rate_hz: float, n: int) -> np.ndarray:
         """Send n ticks in real time; the latency of each (s), NaN where it was missed."""
@@ -184,6 +193,8 @@ class FakeVehicle:
             t_us = round(k * period * 1e6)
             while time.perf_counter() < next_t:
                 pass
+            if k % round(rate_hz) == 0:  # 1 Hz, as a vehicle does: the loop watches it
+                self.send(self.heartbeat())
             vision = M.MAVLink_vision_position_estimate_message(t_us, 0, 0, START_Z_M, 0, 0, 0)
             self.send(vision, self.vision)
             zeros = [0.0] * 6
@@ -287,7 +298,7 @@ def main() -> int:
     if not all(0.0 < r <= MAX_RATE_HZ for r in rates_hz):
         p.error(f"--rates must each be in (0, {MAX_RATE_HZ:g}] Hz, got {args.rates!r}")
     result = {"compute": [bench_compute(1, COMPUTE_TICKS), bench_compute(None, COMPUTE_TICKS)]}
-    from quadpilot.loop import BLAS_THREADS, limit_blas_threads
+    from quadpilot.commands.fly import BLAS_THREADS, limit_blas_threads
 
     limit_blas_threads(BLAS_THREADS)
     result["faster_blas_threads"] = min(result["compute"], key=lambda c: c["p99_us"])["threads"]

@@ -1,4 +1,4 @@
-"""Design reports (issue 3, item 9): sections, ranks, poles, step metrics, PNGs, CLI wiring."""
+"""Design reports: sections, ranks, poles, step metrics, PNGs, CLI wiring."""
 
 import argparse
 import dataclasses
@@ -11,18 +11,13 @@ import pytest
 from quadpilot.commands import gains as gains_command
 from quadpilot.design.pipeline import design_gains, design_name
 from quadpilot.design.report import analyse, write_report
-from quadpilot.model.airframe import load_airframe
+from quadpilot.designs import design_specs
 
 POLE_RTOL = 1e-3  # poles are printed to 4 significant digits
 FINAL_VALUE_TOL = 0.02  # a settled step ends within the ±2 % band
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MAX_PNG_PIXELS = 1200  # "small": dpi 80 figures stay below this width and height
 DESIGN = "direct-2int"
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module")
@@ -56,8 +51,8 @@ def test_report_has_sections_and_provenance(written, gains):
     out, paths, md = written
     for title in ("Weights", "Poles", "Controllability and observability", "Linear closed-loop"):
         assert f"\n## {title}" in md
-    assert f"{gains.airframe_name} (sha256 {gains.airframe_hash[:12]})" in md
-    for lib, version in gains.versions.items():
+    assert f"{gains.provenance.airframe_name} (sha256 {gains.airframe_hash[:12]})" in md
+    for lib, version in gains.provenance.versions.items():
         assert f"{lib} {version}" in md
     assert "- loop rate: 100 Hz" in md
     assert [p.name for p in paths] == [f"{DESIGN}.md", f"{DESIGN}-poles.png", f"{DESIGN}-steps.png"]
@@ -65,18 +60,18 @@ def test_report_has_sections_and_provenance(written, gains):
 
 def test_weight_table_in_human_units(written, gains):
     md = _section(written[2], "Weights")
-    assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s (issue 4)
+    assert "| P Q | 10 °/s |" in md  # direct-2int: relaxed from the paper's 2 °/s
     assert "| eta1..4 | 1000 RPM |" in md  # its design model keeps the rotor speeds
     assert "(weighted as ±50 RPM)" in md
     assert "| u v w | 0.5 m/s | 4 |" in md
     assert md.count("±1000 RPM") == 4
-    q = np.diag(gains["servo_Q"])
+    q = np.diag(gains.servo.Q)
     assert f"| e_II[Z] | {q[-1]:.4g} |" in md
 
 
 def test_rank_lines_full_deficient_reduced_complete(written):
     md = _section(written[2], "Controllability and observability")
-    # direct-2int keeps the rotor speeds: 15 states (issue 4)
+    # direct-2int keeps the rotor speeds: 15 states
     assert "reduced model: controllable rank 15/15, observable rank 15/15" in md
     full = re.search(r"16-state model: controllable rank (\d+)/16, observable rank (\d+)/16", md)
     assert full is not None
@@ -94,7 +89,7 @@ def test_unstable_open_loop_poles_listed(written, gains):
         (float(re_), float(im))
         for re_, im in re.findall(r"(-?[\d.]+(?:e[-+]\d+)?) ± ([\d.]+(?:e[-+]\d+)?)j", line)
     ]
-    truth = [z for z in gains.poles["open_loop_full"] if z.real > 0 and z.imag > 0]
+    truth = [z for z in gains.provenance.poles["open_loop_full"] if z.real > 0 and z.imag > 0]
     assert len(truth) > 0 and len(listed) == len(truth)
     for z in truth:
         assert any(
@@ -150,7 +145,9 @@ def test_report_is_deterministic(written, gains, airframe, tmp_path):
 
 
 def test_mismatched_airframe_refused(gains, airframe, tmp_path):
-    other = dataclasses.replace(gains, airframe_hash="0" * 64)
+    other = dataclasses.replace(
+        gains, provenance=dataclasses.replace(gains.provenance, airframe_hash="0" * 64)
+    )
     with pytest.raises(ValueError, match="made for airframe"):
         write_report(other, airframe, tmp_path)
     assert list(tmp_path.iterdir()) == []
@@ -176,8 +173,7 @@ def test_cli_writes_report_unless_disabled_or_checking(tmp_path):
 
 def test_model_option_adds_the_papers_direct_designs_named_paper():
     def names(model):
-        args = argparse.Namespace(interface="all", integrators="all", heading="all", model=model)
-        return [design_name(*d) for d in gains_command.designs(args)]
+        return [design_name(*d) for d in design_specs(model=model)]
 
     paper = names("paper")
     assert paper == ["direct-0int-paper", "direct-1int-paper", "direct-2int-paper"]

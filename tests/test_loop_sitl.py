@@ -2,7 +2,6 @@
 the paper's spiral over MAVLink as well as in one process, the failsafes, and
 bad traffic that changes nothing."""
 
-import gc
 import math
 import select
 import socket
@@ -11,25 +10,22 @@ import threading
 import numpy as np
 import pytest
 
-from quadpilot.closedloop import PAPER_INITIAL_ERROR, simulate_closed_loop
-from quadpilot.commands.fly import flight_exit_code
-from quadpilot.design.gainfile import load_gains
+from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
+from quadpilot.closedloop import simulate_closed_loop
+from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
-from quadpilot.loop import ATTITUDE_LOST, DONE, LANDING, VISION_HOLD, FlightLoop, LoopConfig
-from quadpilot.model.airframe import load_airframe
+from quadpilot.loop import FlightLoop
 from quadpilot.reference.spec import parse_trajectory
-from sitl.config import SitlConfig
-from sitl.testing import running_sitl
 from sitl.wire import codec
 from sitl.wire import mavlink as M
 
 DURATION_S = 30.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
-AGREE_M = 0.002  # MAVLink flight vs in-process simulation (issue 6)
+AGREE_M = 0.002  # MAVLink flight vs in-process simulation
 AGREE_TRANSIENT_S = 0.02  # two ticks
-START_Z_M = -3.0
 WALL_BOUND_S = 120.0
 DROPOUT_AT_S = 2.0
 LOSS_AFTER_TICKS = 100
@@ -44,38 +40,25 @@ def _url(address):
     return f"udpout:{host}:{port}"
 
 
-def _sitl(**params):
-    return SitlConfig(
-        connection="udpin:127.0.0.1:0", clock="lockstep", start="hover",
-        start_ned_m=(0.0, 0.0, START_Z_M), params=params,
-    )  # fmt: skip
+def _gains(committed_gains, interface):
+    return committed_gains(f"{interface}-2int")
 
 
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
+def _autopilot(gains, limits=DEFAULT_LIMITS):
+    return Autopilot(gains, "spiral", limits=limits, initial_offset=PAPER_INITIAL_ERROR)
 
 
-def _gains(airframe, interface):
-    return load_gains(f"gains/{interface}-2int.json", airframe_hash=airframe.content_hash())
-
-
-def _spiral(start):
-    return parse_trajectory("spiral", start_ned_m=start)
-
-
-def _loop(url, gains, config=None, on_tick=None):
+def _loop(url, gains, limits=DEFAULT_LIMITS, on_tick=None):
     link = VehicleLink(url, SITL)
     link.open(heartbeat_timeout_s=10.0)
-    cfg = config or LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR))
-    loop = FlightLoop(link, gains, _spiral, cfg, on_tick=on_tick)
+    loop = FlightLoop(link, _autopilot(gains, limits), on_tick=on_tick)
     loop.start()
     return link, loop
 
 
-def _fly(gains, duration_s, on_tick=None, **params):
-    with running_sitl(_sitl(**params)) as (server, _):
-        link, loop = _loop(_url(server.address), gains, on_tick=on_tick)
+def _fly(lockstep_sitl, gains, duration_s, on_tick=None, **params):
+    with lockstep_sitl(**params) as (_, _, url):
+        link, loop = _loop(url, gains, on_tick=on_tick)
         try:
             loop.run(duration_s, WALL_BOUND_S)
             loop.finish()
@@ -85,13 +68,15 @@ def _fly(gains, duration_s, on_tick=None, **params):
 
 
 @pytest.mark.parametrize("interface", ["direct", "attitude"])
-def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, interface):
-    gains = _gains(airframe, interface)
-    _, loop = _fly(gains, DURATION_S)
+def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(
+    committed_gains, lockstep_sitl, airframe, interface
+):
+    gains = _gains(committed_gains, interface)
+    _, loop = _fly(lockstep_sitl, gains, DURATION_S)
     flown = loop.record()
     m = flown.metrics()
-    sim = simulate_closed_loop(gains, _spiral((0.0, 0.0, 0.0)), duration_s=DURATION_S,
-                               airframe=airframe)  # fmt: skip
+    spiral = parse_trajectory("spiral", start_ned_m=(0.0, 0.0, 0.0))
+    sim = simulate_closed_loop(gains, spiral, duration_s=DURATION_S, airframe=airframe)
     ms = sim.metrics()
     assert m.transient_s <= TRANSIENT_MAX_S
     assert m.steady_max_error_m < STEADY_MAX_ERROR_M
@@ -105,22 +90,14 @@ def test_spiral_over_mavlink_meets_the_paper_and_matches_in_process(airframe, in
     np.testing.assert_allclose(t, sim.t_s, atol=1e-9)
     err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
     assert np.max(np.abs(err[tracking] - sim.position_error_m)) <= AGREE_M
-    assert loop.state == DONE  # landed and disarmed at the end
-    assert loop.tracked_to_end and flight_exit_code(loop) == 0
+    assert loop.state == FlightState.DONE  # landed and disarmed at the end
+    assert loop.tracked_to_end and loop.result().end_reason is None
 
 
-def test_the_flight_history_is_frozen_out_of_the_garbage_collector(airframe):
-    """A full collection must never walk every logged row (a pause that grows with the flight)."""
-    gc.unfreeze()
-    _, loop = _fly(_gains(airframe, "direct"), SHORT_S)
-    assert len(loop.rows) > 0
-    assert gc.get_freeze_count() >= len(loop.rows)
-
-
-def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
-    gains = _gains(airframe, "direct")
-    with running_sitl(_sitl()) as (server, client):
-        link, loop = _loop(_url(server.address), gains)
+def test_vision_dropout_holds_then_lands_and_disarms(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "direct")
+    with lockstep_sitl() as (server, client, url):
+        link, loop = _loop(url, gains)
         try:
             loop.run(DROPOUT_AT_S, WALL_BOUND_S)
             client.send(M.MAVLink_param_set_message(1, 1, b"VIS_DROP_PCT", 100.0, 9))
@@ -129,11 +106,12 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
         finally:
             link.close()
         armed, z_m = server.vehicle.armed, float(server.vehicle.x[2])
-    assert state == DONE
-    assert [tr.new for tr in loop.transitions[1:]] == [VISION_HOLD, LANDING, DONE]
+    S = FlightState
+    assert state == S.DONE
+    assert [tr.new for tr in loop.transitions[1:]] == [S.VISION_HOLD, S.LANDING, S.DONE]
     hold, land = loop.transitions[1:3]
     assert "no vision" in hold.reason
-    cfg = loop.config
+    cfg = loop.autopilot.limits
     assert (
         DROPOUT_AT_S + cfg.vision_timeout_s
         <= hold.t_s
@@ -142,27 +120,26 @@ def test_vision_dropout_holds_then_lands_and_disarms(airframe, capsys):
     assert land.t_s - hold.t_s == pytest.approx(cfg.hold_s, abs=0.011)
     # During the level hold the vehicle stayed level (it did not tumble).
     held = loop.record()
-    in_hold = held.state == VISION_HOLD
+    in_hold = held.state == S.VISION_HOLD
     assert np.max(np.abs(held.columns["meas_phi"][in_hold])) < math.radians(10)
     assert not armed and z_m == 0.0
-    # ... and `fly` / `demo` exit 1, naming what ended the flight
-    assert not loop.tracked_to_end and flight_exit_code(loop) == 1
-    assert "no vision" in capsys.readouterr().err
+    # ... and the result names what ended the flight (`fly` / `demo` exit 1 on it)
+    assert not loop.tracked_to_end and "no vision" in loop.result().end_reason
 
 
-def test_estimate_outside_the_box_lands_and_disarms(airframe):
+def test_estimate_outside_the_box_lands_and_disarms(committed_gains, lockstep_sitl):
     """The spiral leaves a 0.2 m box within seconds: land, then done when disarmed."""
     box_m = 0.2
-    config = LoopConfig(box_half_m=box_m, initial_offset=dict(PAPER_INITIAL_ERROR))
-    with running_sitl(_sitl()) as (server, _):
-        link, loop = _loop(_url(server.address), _gains(airframe, "direct"), config)
+    limits = SupervisorLimits(box_half_m=box_m)
+    with lockstep_sitl() as (server, _, url):
+        link, loop = _loop(url, _gains(committed_gains, "direct"), limits)
         try:
             state = loop.run(DURATION_S, WALL_BOUND_S)
         finally:
             link.close()
         armed = server.vehicle.armed
-    assert state == DONE and not armed
-    assert [tr.new for tr in loop.transitions[1:]] == [LANDING, DONE]
+    assert state == FlightState.DONE and not armed
+    assert [tr.new for tr in loop.transitions[1:]] == [FlightState.LANDING, FlightState.DONE]
     assert f"outside the ±{box_m:g} m box" in loop.transitions[1].reason
     flown = loop.record()
     t_land = loop.transitions[1].t_s
@@ -222,8 +199,8 @@ class _Proxy:
                     self.loop_side.sendto(data, self.loop_address)
 
 
-def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
-    gains = _gains(airframe, "attitude")
+def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "attitude")
     seen = {"attitude": 0}
 
     def drop(msg_id):
@@ -233,34 +210,34 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(airframe):
         return seen["attitude"] > LOSS_AFTER_TICKS
 
     params = {"LOCKSTEP_WAIT_S": 0.002, "FS_LAND_DELAY_S": 0.2, "LAND_SPEED_M_S": 2.0}
-    cfg = LoopConfig(initial_offset=dict(PAPER_INITIAL_ERROR), attitude_timeout_s=0.2)
-    with running_sitl(_sitl(**params)) as (server, _), _Proxy(server.address, drop) as proxy:
+    limits = SupervisorLimits(attitude_timeout_s=0.2)
+    with lockstep_sitl(**params) as (server, _, _), _Proxy(server.address, drop) as proxy:
         link = VehicleLink(proxy.url, SITL)
         link.open(heartbeat_timeout_s=10.0)
         try:
-            loop = FlightLoop(link, gains, _spiral, cfg)
+            loop = FlightLoop(link, _autopilot(gains, limits))
             loop.start()
             state = loop.run(math.inf, WALL_BOUND_S)
             loop.finish()
         finally:
             link.close()
         armed = server.vehicle.armed
-    lost = [tr for tr in loop.transitions if tr.new == ATTITUDE_LOST]
+    lost = [tr for tr in loop.transitions if tr.new == FlightState.ATTITUDE_LOST]
     assert len(lost) == 1 and "no ATTITUDE" in lost[0].reason
     assert loop.setpoints_sent == LOSS_AFTER_TICKS  # each forwarded ATTITUDE answered once
     assert proxy.setpoints_after_drop == 0
-    assert state == DONE and not armed  # the SITL's own failsafe landed and disarmed it
+    assert state == FlightState.DONE and not armed  # the SITL's failsafe landed, disarmed it
 
 
-def test_bad_traffic_changes_nothing_and_is_counted(airframe):
-    gains = _gains(airframe, "direct")
+def test_bad_traffic_changes_nothing_and_is_counted(committed_gains, lockstep_sitl):
+    gains = _gains(committed_gains, "direct")
     rng = np.random.default_rng(SEED)
     own, foreign = codec(1, 1), codec(7, 1)
     injector = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent = {"junk": 0, "bad_crc": 0, "non_finite": 0, "foreign": 0, "replayed": 0}
 
     def inject(loop):
-        if len(loop.rows) - 1 not in INJECT_TICKS:
+        if loop.ticks - 1 not in INJECT_TICKS:
             return
         t_us = round((loop.t_s) * 1e6)
         to = loop.link.local_address
@@ -280,8 +257,8 @@ def test_bad_traffic_changes_nothing_and_is_counted(airframe):
             sent[key] += n
 
     try:
-        clean_link, clean = _fly(gains, SHORT_S)
-        link, dirty = _fly(gains, SHORT_S, on_tick=inject)
+        clean_link, clean = _fly(lockstep_sitl, gains, SHORT_S)
+        link, dirty = _fly(lockstep_sitl, gains, SHORT_S, on_tick=inject)
     finally:
         injector.close()
     a, b = clean.record(), dirty.record()

@@ -15,17 +15,11 @@ from quadpilot.design.noise_budget import (
     noise_budget,
 )
 from quadpilot.design.pipeline import design_gains
-from quadpilot.model.airframe import load_airframe
 from quadpilot.reference.spec import parse_trajectory
 
 MONTE_CARLO_STEPS = 60_000  # 600 s at 100 Hz
 MONTE_CARLO_REL = 0.06  # twice the spread (±3 %) seen over seeds 0-2 for these designs
 NONLINEAR_REL = 0.3  # the nonlinear, sometimes saturated flight vs the linear floor
-
-
-@pytest.fixture(scope="module")
-def airframe():
-    return load_airframe()
 
 
 @pytest.fixture(scope="module", params=[(2, "direct"), (1, "direct"), (2, "attitude")])
@@ -44,7 +38,7 @@ def test_budget_is_the_covariance_of_the_tick_recursion(gains):
     """Run z ← A z + B_w w + B_v v with the gain file's Q_d and R_d, compare the rms."""
     A, Bw, Bv = closed_loop(gains)
     rng = np.random.default_rng(0)
-    Lw, Lv = psd_sqrt(gains["kf_Qd"]), psd_sqrt(gains["kf_Rd"])
+    Lw, Lv = psd_sqrt(gains.kalman.Qd), psd_sqrt(gains.kalman.Rd)
     rows = [gains.state_names.index(n) for n in POSITION_NAMES]
     z = np.zeros(A.shape[0])
     sq = 0.0
@@ -92,6 +86,6 @@ def test_budget_predicts_the_noisy_nonlinear_flight(airframe):
 
 def test_unstable_loop_has_no_budget(airframe):
     g = design_gains(airframe)
-    bad = dict(g.matrices, Kx=-g["Kx"])
+    flipped = dataclasses.replace(g.servo, Kx=-g.servo.Kx)
     with pytest.raises(ValueError, match="unstable"):
-        noise_budget(dataclasses.replace(g, matrices=bad))
+        noise_budget(dataclasses.replace(g, servo=flipped))

@@ -92,6 +92,7 @@ class CommandTransaction:
         self.double_acked = double_acked
         self.sends = 0
         self.in_progress = False
+        self.expired = False  # gave up: no final ACK after every resend
         self.answer = None
         self._wait = policy.first_wait_s
         self._next_s = now_s
@@ -142,6 +143,7 @@ class CommandTransaction:
             self._settled = True
             return "settled"
         if now_s >= self.deadline_s or self.in_progress or self.sends >= self.policy.attempts:
+            self.expired = True
             return "expired"
         return "resend"
 

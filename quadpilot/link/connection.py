@@ -43,6 +43,7 @@ import struct
 import time
 from collections.abc import Callable
 
+from quadpilot.errors import UserError
 from quadpilot.link import params
 from quadpilot.link.commands import (
     DOUBLE_ACKED_BY_AUTOPILOT,
@@ -96,7 +97,7 @@ def message_id(name: str) -> int:
     return getattr(M, f"MAVLINK_MSG_ID_{name}")
 
 
-class LinkError(Exception):
+class LinkError(UserError):
     """The link cannot do what was asked; the message names the URL or command."""
 
 
@@ -154,6 +155,9 @@ class VehicleStatus:
 
 
 class VehicleLink:
+    """One vehicle's MAVLink connection: what it heard (status, statustexts, counters)
+    and the commands, parameters and streams it asks for; no socket before ``open``."""
+
     def __init__(
         self,
         url: str,
@@ -186,16 +190,18 @@ class VehicleLink:
         self._signing_key = signing_key
         self.stats = LinkStats()
         self.status: VehicleStatus | None = None
+        self.heartbeat_wall_s: float | None = None  # time.monotonic() of its last heartbeat
         self.statustexts: list[str] = []
         self.capabilities: int | None = None  # AUTOPILOT_VERSION.capabilities, once seen
         self._conn = None
         self._tlog = None
         self._pending: collections.deque = collections.deque()
         self._next_heartbeat_s = 0.0
-        self._heartbeat_s: float | None = None
         self._autopilot: int | None = None
         self._acks = AckHistory()
-        self._open_command: CommandTransaction | None = None
+        self._open_command: CommandTransaction | None = None  # ``command`` waiting
+        self._background: dict[int, CommandTransaction] = {}  # ``begin_command``s, by command
+        self._polled_commands: set[int] = set()  # ``send_command``s: their ACKs go to poll
         self._param_encoding: ParamEncoding | None = None
         self._param_types: dict[str, int] = {}
         self._warn = WarningThrottle(log)
@@ -291,9 +297,9 @@ class VehicleLink:
         a caller that keeps polling and sees this pass ``HEARTBEAT_LOSS_S`` has
         lost the vehicle.
         """
-        if self._heartbeat_s is None:
+        if self.heartbeat_wall_s is None:
             return math.inf
-        return time.monotonic() - self._heartbeat_s
+        return time.monotonic() - self.heartbeat_wall_s
 
     @property
     def local_address(self) -> tuple[str, int] | None:
@@ -334,12 +340,15 @@ class VehicleLink:
 
     def poll(self, timeout_s: float) -> list:
         """Accepted messages: those pushed back, else the next datagram's (waiting up
-        to ``timeout_s`` for it)."""
+        to ``timeout_s`` for it).  Resends ``begin_command``s that are due."""
         if self._pending:
             out = list(self._pending)
             self._pending.clear()
-            return out
-        return self._read(timeout_s)
+        else:
+            out = self._read(timeout_s)
+        if self._background:
+            self._service_background(time.monotonic())
+        return out
 
     def push_back(self, msgs) -> None:
         """Return messages to the front of the queue, for the next ``poll``."""
@@ -487,7 +496,7 @@ class VehicleLink:
     def _from_vehicle(self, kind: str, msg, now_s: float) -> bool:
         """Act on the vehicle's own messages; False for those consumed here."""
         if kind == "HEARTBEAT":
-            self._heartbeat_s = now_s
+            self.heartbeat_wall_s = now_s
             self._autopilot = msg.autopilot
             self.status = VehicleStatus(
                 armed=bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED),
@@ -513,6 +522,17 @@ class VehicleLink:
             return False
         tx = self._open_command
         if tx is not None and ack.command == tx.command:
+            return True
+        background = self._background.get(ack.command)
+        if background is not None:
+            if not background.on_ack(ack, now_s):
+                self.stats.stale_acks += 1
+            elif background.done:
+                self._finish_background(background, now_s)
+            return False
+        if ack.command in self._polled_commands:
+            if ack.result != M.MAV_RESULT_IN_PROGRESS:
+                self._polled_commands.discard(ack.command)
             return True
         self.stats.stale_acks += 1
         line = self._acks.on_stale(ack, now_s)
@@ -541,6 +561,14 @@ class VehicleLink:
             self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
 
     # -- commands ---------------------------------------------------------------
+
+    def send_command(self, command: int, *params: float, confirmation: int = 0) -> None:
+        """COMMAND_LONG to the vehicle, without waiting: its ACKs addressed to us come in
+        ``poll`` until a final one (the caller resends).  ``begin_command`` does the
+        protocol's resends for the caller."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self._polled_commands.add(command)
+        self.send(M.MAVLink_command_long_message(*self.vehicle_id, command, confirmation, *p))
 
     def command(self, command: int, *params: float, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
                 optional: bool = False, missing: str | None = None):  # fmt: skip
@@ -603,6 +631,46 @@ class VehicleLink:
             self._acks.record(tx, time.monotonic())
         return tx
 
+    def begin_command(
+        self, command: int, *params: float, timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S
+    ) -> CommandTransaction:
+        """Start a command without waiting, for a caller that must keep ticking (landing).
+
+        ``poll`` resends it as the protocol says and takes its ACKs (they do
+        not reach the caller): the returned transaction is ``done`` with its
+        ``answer`` (check ``answer.result``), or ``expired``.  A second
+        ``begin_command`` of the same command replaces the first.
+        """
+        now = time.monotonic()
+        tx = CommandTransaction(command, params, self.vehicle_id, now, now + timeout_s,
+                                self.retry, command in self._acks.double_acked)  # fmt: skip
+        self._background[command] = tx
+        self.send(tx.message(now))
+        return tx
+
+    def _service_background(self, now_s: float) -> None:
+        for tx in list(self._background.values()):
+            if tx.done:
+                self._finish_background(tx, now_s)
+            elif tx.wait_s(now_s) <= 0:
+                if tx.on_timeout(now_s) == "resend":
+                    self.stats.resends += 1
+                    log.info("%s: no COMMAND_ACK yet, sending again (confirmation %d)",
+                             tx.name, tx.sends)  # fmt: skip
+                    self.send(tx.message(now_s))
+                else:
+                    self._finish_background(tx, now_s)
+
+    def _finish_background(self, tx: CommandTransaction, now_s: float) -> None:
+        if self._background.get(tx.command) is tx:
+            del self._background[tx.command]
+        if tx.answer is not None:
+            self._acks.record(tx, now_s)
+            if tx.answer.result != M.MAV_RESULT_ACCEPTED:
+                log.warning("%s refused by the vehicle: %s", tx.name, result_name(tx.answer.result))
+        else:
+            log.warning("%s: no COMMAND_ACK from %s after %d sends", tx.name, self.url, tx.sends)
+
     def last_ack(self, command: int):
         """The latest COMMAND_ACK of ``command`` addressed to us, including a late second one."""
         return self._acks.latest.get(command)
@@ -629,21 +697,33 @@ class VehicleLink:
         return ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
 
     def arm(self) -> None:
+        """Arm; the accepted ACK counts as armed until a later heartbeat says otherwise
+        (one sent before the ACK may still be the latest)."""
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self._set_armed(True)
 
     def disarm(self, force: bool = False) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_DISARM_MAGIC if force else 0)
+        self._set_armed(False)
+
+    def _set_armed(self, armed: bool) -> None:
+        if self.status is not None:
+            self.status = dataclasses.replace(self.status, armed=armed)
 
     def enter_setpoint_mode(self) -> None:
-        """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...)."""
+        """The profile's mode that flies companion setpoints (SITL OFFBOARD, GUIDED, ...);
+        the accepted ACK counts as in it until a later heartbeat says otherwise."""
         self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.setpoint_mode)
+        if self.status is not None:
+            self.status = dataclasses.replace(
+                self.status, custom_mode=self.profile.setpoint_custom_mode
+            )
 
-    def land(self) -> None:
-        """The profile's land mode (DO_SET_MODE), or NAV_LAND where it has none."""
+    def land_command(self) -> tuple[int, tuple[float, ...]]:
+        """(command, params) of landing: the profile's land mode, or NAV_LAND if it has none."""
         if self.profile.land_mode is None:
-            self.command(M.MAV_CMD_NAV_LAND)
-        else:
-            self.command(M.MAV_CMD_DO_SET_MODE, *self.profile.land_mode)
+            return M.MAV_CMD_NAV_LAND, ()
+        return M.MAV_CMD_DO_SET_MODE, tuple(self.profile.land_mode)
 
     def wait_for(self, name: str, timeout_s: float, request: bool = False):
         """The next message ``name`` (others kept for ``poll``), or ``LinkError``.

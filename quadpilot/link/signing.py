@@ -19,11 +19,13 @@ from __future__ import annotations
 import dataclasses
 import string
 
+from quadpilot.errors import UserError
+
 KEY_BYTES = 32
 MAX_FILE_BYTES = 4 * KEY_BYTES  # hex with generous whitespace
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(UserError):
     """A key file that cannot be read or is not a 32-byte key."""
 
 
