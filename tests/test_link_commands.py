@@ -246,3 +246,68 @@ def test_a_pause_in_reading_loses_nothing_that_queued():
             assert got == list(range(1, QUEUED + 1))  # the backlog kept, in order, for the caller
         finally:
             link.close()
+
+
+def _poll_until(link, done, timeout_s=OPEN_S) -> list:
+    got = []
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def test_begin_command_is_resent_by_poll_and_answered_without_blocking():
+    """For the flight loop's landing: the tick keeps running while poll resends the command
+    with its confirmation and takes its ACK.  aa49d5a's land() blocked the tick for the ACK
+    and sent once."""
+    seen = []
+
+    def lose_first(fake, cmd):
+        seen.append(cmd.confirmation)
+        return len(seen) == 1
+
+    with FakeVehicle(on_command=lose_first) as fake:
+        link = _open(fake)
+        try:
+            tx = link.begin_command(M.MAV_CMD_NAV_LAND)
+            assert not tx.done  # returned at once
+            got = _poll_until(link, lambda: tx.done or tx.expired)
+            assert tx.done and tx.answer.result == M.MAV_RESULT_ACCEPTED
+            assert seen == [0, 1] and link.stats.resends == 1
+            assert not [m for m in got if m.get_type() == "COMMAND_ACK"]  # taken, not passed on
+        finally:
+            link.close()
+
+
+def test_begin_command_expires_after_every_resend():
+    with FakeVehicle(on_command=lambda fake, cmd: True) as fake:
+        link = _open(fake)
+        try:
+            tx = link.begin_command(M.MAV_CMD_NAV_LAND, timeout_s=1.0)
+            _poll_until(link, lambda: tx.done or tx.expired)
+            assert tx.expired and tx.answer is None
+            assert [m.confirmation for m in fake.commands()] == [0, 1]  # at 0 and 0.5 s
+        finally:
+            link.close()
+
+
+def test_send_command_acks_reach_poll_but_not_a_gcs_ack():
+    """A caller that resends on its own (send_command) gets its ACK from poll."""
+
+    def gcs_first(fake, cmd):
+        fake.ack(cmd, M.MAV_RESULT_ACCEPTED, target=GCS)
+        fake.ack(cmd, M.MAV_RESULT_DENIED)
+        return True
+
+    with FakeVehicle(on_command=gcs_first) as fake:
+        link = _open(fake)
+        try:
+            link.send_command(M.MAV_CMD_NAV_LAND)
+            acks = []
+            deadline = time.monotonic() + OPEN_S
+            while not acks and time.monotonic() < deadline:
+                acks += [m for m in link.poll(0.05) if m.get_type() == "COMMAND_ACK"]
+            assert [a.result for a in acks] == [M.MAV_RESULT_DENIED]
+            assert link.stats.acks_not_ours == 1
+        finally:
+            link.close()
