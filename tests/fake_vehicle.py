@@ -12,6 +12,8 @@ REQUEST_MESSAGE for AUTOPILOT_VERSION, PARAM_REQUEST_READ and PARAM_SET from
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 import select
 import socket
@@ -19,9 +21,13 @@ import struct
 import threading
 import time
 
+from quadpilot.link.connection import VehicleLink
+from quadpilot.link.profiles import SITL
 from quadpilot.link.wire import mavlink as M
 
 FC = (1, 1)
+ANY_STACK = dataclasses.replace(SITL, autopilot=None)  # the heartbeat decides
+GCS = (255, 190)
 HEARTBEAT_PERIOD_S = 0.1
 STOP_S = 5.0
 INTEGER_FORMATS = {M.MAV_PARAM_TYPE_UINT8: "<B", M.MAV_PARAM_TYPE_INT8: "<b",
@@ -229,3 +235,42 @@ class FakeVehicle:
                 value = from_wire_float(msg.param_value, msg.param_type, self.encoding)
                 self.params[name] = (value, ptype)
             self.param_value(name)
+
+
+def poll_until(link, done, timeout_s: float = STOP_S) -> list:
+    """What the link's ``poll`` returned until ``done()`` (or the timeout)."""
+    got = []
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def gcs_ack_then_denied(fake, cmd) -> bool:
+    """on_command: an ACCEPTED addressed to a ground station, then DENIED to the sender."""
+    fake.ack(cmd, M.MAV_RESULT_ACCEPTED, target=GCS)
+    fake.ack(cmd, M.MAV_RESULT_DENIED)
+    return True
+
+
+class LoseFirst:
+    """on_command: the first COMMAND_LONG is lost (no ACK); the confirmations seen."""
+
+    def __init__(self):
+        self.confirmations: list[int] = []
+
+    def __call__(self, fake, cmd) -> bool:
+        self.confirmations.append(cmd.confirmation)
+        return len(self.confirmations) == 1
+
+
+@contextlib.contextmanager
+def linked(profile=ANY_STACK, link_kwargs=None, **fake_kwargs):
+    """A started fake vehicle and an open ``VehicleLink`` to it; both closed on exit."""
+    with FakeVehicle(**fake_kwargs) as fake:
+        link = VehicleLink(fake.url, profile, **(link_kwargs or {}))
+        try:
+            link.open(heartbeat_timeout_s=STOP_S)
+            yield fake, link
+        finally:
+            link.close()

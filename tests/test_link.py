@@ -3,7 +3,6 @@ rejection rules, setpoint encoding checked by the SITL's own decoders, and a
 fake vehicle on a real UDP socket (127.0.0.1) for identification, foreign ids,
 truncated datagrams, timeouts and the .tlog."""
 
-import dataclasses
 import math
 import socket
 import threading
@@ -11,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from fake_vehicle import FakeVehicle
+from fake_vehicle import ANY_STACK, FakeVehicle
 
 from quadpilot.link.connection import NoHeartbeat, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
@@ -183,7 +182,6 @@ def test_no_heartbeat_is_a_clear_error_naming_the_url():
         fake.close()
 
 
-ANY_STACK = dataclasses.replace(SITL, autopilot=None)
 SILENT_S = 0.3
 
 

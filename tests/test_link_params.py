@@ -8,20 +8,17 @@ for every type (EKF2_EV_CTRL = 3 read as 4.2e-45), had no ``set_param`` and
 never asked the vehicle for its encoding.
 """
 
-import dataclasses
 import logging
 import struct
 
 import pytest
-from fake_vehicle import FakeVehicle
+from fake_vehicle import linked
 
 from quadpilot.link import params
-from quadpilot.link.connection import LinkError, ParamRefused, VehicleLink
-from quadpilot.link.profiles import SITL
+from quadpilot.link.connection import LinkError, ParamRefused
 from quadpilot.link.wire import mavlink as M
 
 OPEN_S = 5.0
-ANY_STACK = dataclasses.replace(SITL, autopilot=None)  # the heartbeat decides
 BYTEWISE_CAPS = (
     M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
 )
@@ -71,12 +68,6 @@ def test_encoding_from_capabilities_and_autopilot():
     assert params.encoding_for_autopilot(M.MAV_AUTOPILOT_ARDUPILOTMEGA).kind == params.C_CAST
 
 
-def _link(fake) -> VehicleLink:
-    link = VehicleLink(fake.url, ANY_STACK)
-    link.open(heartbeat_timeout_s=OPEN_S)
-    return link
-
-
 PX4_PARAMS = {"EKF2_EV_CTRL": (3, INT32), "MPC_THR_HOVER": (0.5, REAL32),
               "COM_OBL_RC_ACT": (-1, INT32)}  # fmt: skip
 ARDUPILOT_PARAMS = {"GPS1_TYPE": (0, INT8), "LOG_BITMASK": (176126, INT32),
@@ -85,53 +76,45 @@ ARDUPILOT_PARAMS = {"GPS1_TYPE": (0, INT8), "LOG_BITMASK": (176126, INT32),
 
 def test_px4_integers_read_byte_wise_learnt_from_autopilot_version():
     """aa49d5a: EKF2_EV_CTRL came back as 4.2e-45, so preflight always failed it."""
-    with FakeVehicle(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS) as fake:
-        link = _link(fake)
-        try:
-            value = link.read_param("EKF2_EV_CTRL")
-            assert value == 3 and isinstance(value, int)
-            assert link.read_param("COM_OBL_RC_ACT") == -1
-            hover = link.read_param("MPC_THR_HOVER")
-            assert isinstance(hover, float) and hover == pytest.approx(0.5)
-            assert link.param_encoding.kind == params.BYTEWISE
-            assert "AUTOPILOT_VERSION" in link.param_encoding.source
-            assert link.read_param("NO_SUCH_PARAM", timeout_s=0.3) is None
-        finally:
-            link.close()
+    with linked(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS) as (fake, link):
+        value = link.read_param("EKF2_EV_CTRL")
+        assert value == 3 and isinstance(value, int)
+        assert link.read_param("COM_OBL_RC_ACT") == -1
+        hover = link.read_param("MPC_THR_HOVER")
+        assert isinstance(hover, float) and hover == pytest.approx(0.5)
+        assert link.param_encoding.kind == params.BYTEWISE
+        assert "AUTOPILOT_VERSION" in link.param_encoding.source
+        assert link.read_param("NO_SUCH_PARAM", timeout_s=0.3) is None
 
 
 def test_px4_set_param_is_sent_byte_wise_and_waits_for_the_echo():
     """aa49d5a had no set_param; a PARAM_SET of 15.0 as a float would set PX4's INT32 to
     the integer with the bits of 15.0 (1097859072)."""
-    with FakeVehicle(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS) as fake:
-        link = _link(fake)
-        try:
-            fake.drop_param_sets = 1  # the first PARAM_SET is lost: resent after 0.5 s
-            echo = link.set_param("EKF2_EV_CTRL", 15)
-            assert echo.value == 15 and echo.param_type == INT32
-            assert fake.params["EKF2_EV_CTRL"] == (15, INT32)
-            sets = [m for m in fake.received if m.get_type() == "PARAM_SET"]
-            assert len(sets) == 2 and all(m.param_type == INT32 for m in sets)
-            assert _bits(sets[-1].param_value) == struct.pack("<i", 15)
-        finally:
-            link.close()
+    with linked(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS) as (fake, link):
+        fake.drop_param_sets = 1  # the first PARAM_SET is lost: resent after 0.5 s
+        echo = link.set_param("EKF2_EV_CTRL", 15)
+        assert echo.value == 15 and echo.param_type == INT32
+        assert fake.params["EKF2_EV_CTRL"] == (15, INT32)
+        sets = [m for m in fake.received if m.get_type() == "PARAM_SET"]
+        assert len(sets) == 2 and all(m.param_type == INT32 for m in sets)
+        assert _bits(sets[-1].param_value) == struct.pack("<i", 15)
 
 
 def test_ardupilot_integers_c_cast_and_set():
     """aa49d5a returned floats (176126.0) and could not set GPS1_TYPE at all."""
-    with FakeVehicle(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA, capabilities=CCAST_CAPS,
-                     params=ARDUPILOT_PARAMS, encoding="c_cast") as fake:  # fmt: skip
-        link = _link(fake)
-        try:
-            bitmask = link.read_param("LOG_BITMASK")
-            assert bitmask == 176126 and isinstance(bitmask, int)
-            echo = link.set_param("GPS1_TYPE", 14)
-            assert (echo.value, echo.param_type) == (14, INT8)
-            assert fake.params["GPS1_TYPE"] == (14, INT8)
-            sent = [m for m in fake.received if m.get_type() == "PARAM_SET"][-1]
-            assert sent.param_value == 14.0
-        finally:
-            link.close()
+    with linked(
+        autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        capabilities=CCAST_CAPS,
+        params=ARDUPILOT_PARAMS,
+        encoding="c_cast",
+    ) as (fake, link):
+        bitmask = link.read_param("LOG_BITMASK")
+        assert bitmask == 176126 and isinstance(bitmask, int)
+        echo = link.set_param("GPS1_TYPE", 14)
+        assert (echo.value, echo.param_type) == (14, INT8)
+        assert fake.params["GPS1_TYPE"] == (14, INT8)
+        sent = [m for m in fake.received if m.get_type() == "PARAM_SET"][-1]
+        assert sent.param_value == 14.0
 
 
 @pytest.mark.parametrize(
@@ -141,29 +124,25 @@ def test_ardupilot_integers_c_cast_and_set():
 def test_encoding_falls_back_to_the_autopilot_type_and_says_so(caplog, autopilot, kind):
     """A vehicle that denies AUTOPILOT_VERSION is taken by its heartbeat's autopilot."""
     encoding = "bytewise" if kind == params.BYTEWISE else "c_cast"
-    with FakeVehicle(autopilot=autopilot, params={"X_INT": (7, INT32)},
-                     encoding=encoding) as fake:  # fmt: skip
-        link = _link(fake)
-        try:
-            with caplog.at_level(logging.INFO, logger="quadpilot.link"):
-                assert link.read_param("X_INT") == 7
-            assert link.param_encoding.kind == kind
-            assert "autopilot type" in link.param_encoding.source
-            assert any("autopilot type" in r.getMessage() for r in caplog.records)
-        finally:
-            link.close()
+    with linked(autopilot=autopilot, params={"X_INT": (7, INT32)}, encoding=encoding) as (
+        fake,
+        link,
+    ):
+        with caplog.at_level(logging.INFO, logger="quadpilot.link"):
+            assert link.read_param("X_INT") == 7
+        assert link.param_encoding.kind == kind
+        assert "autopilot type" in link.param_encoding.source
+        assert any("autopilot type" in r.getMessage() for r in caplog.records)
 
 
 def test_a_refused_or_unanswered_set_is_an_error():
-    with FakeVehicle(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS,
-                     read_only={"EKF2_EV_CTRL"}) as fake:  # fmt: skip
-        link = _link(fake)
-        try:
-            with pytest.raises(ParamRefused, match="kept 3"):
-                link.set_param("EKF2_EV_CTRL", 15)
-            with pytest.raises(LinkError, match="no such parameter"):
-                link.set_param("NO_SUCH_PARAM", 1, timeout_s=0.3)
-            with pytest.raises(LinkError, match="out of range"):
-                link.set_param("EKF2_EV_CTRL", 2**40)
-        finally:
-            link.close()
+    with linked(capabilities=BYTEWISE_CAPS, params=PX4_PARAMS, read_only={"EKF2_EV_CTRL"}) as (
+        fake,
+        link,
+    ):
+        with pytest.raises(ParamRefused, match="kept 3"):
+            link.set_param("EKF2_EV_CTRL", 15)
+        with pytest.raises(LinkError, match="no such parameter"):
+            link.set_param("NO_SUCH_PARAM", 1, timeout_s=0.3)
+        with pytest.raises(LinkError, match="out of range"):
+            link.set_param("EKF2_EV_CTRL", 2**40)

@@ -5,18 +5,14 @@ which needs pyserial; at aa49d5a pyserial was not a dependency, so a serial
 URL failed with "No module named 'serial'".
 """
 
-import dataclasses
-
 import pytest
-from fake_vehicle import FakeVehicle
+from fake_vehicle import ANY_STACK, FakeVehicle
 
 from quadpilot.link.connection import LinkError, VehicleLink
-from quadpilot.link.profiles import SITL
 from quadpilot.link.wire import mavlink as M
 
 OPEN_S = 5.0
 BAUD = 921600
-ANY_STACK = dataclasses.replace(SITL, autopilot=None)
 INT32 = M.MAV_PARAM_TYPE_INT32
 BYTEWISE_CAPS = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
 

@@ -4,22 +4,18 @@ At aa49d5a signing existed nowhere: anyone on the network could speak as
 the vehicle, and ``VehicleLink`` took no key.
 """
 
-import dataclasses
 import logging
 import secrets
-import time
 
 import pytest
-from fake_vehicle import FakeVehicle, signed_codec
+from fake_vehicle import ANY_STACK, FakeVehicle, poll_until, signed_codec
 
 from quadpilot.link.connection import CommandTimeout, NoHeartbeat, VehicleLink
-from quadpilot.link.profiles import SITL
 from quadpilot.link.signing import SigningKeyError, load_signing_key
 from quadpilot.link.wire import mavlink as M
 
 OPEN_S = 5.0
 SHORT_S = 0.5
-ANY_STACK = dataclasses.replace(SITL, autopilot=None)
 SIGNED_FLAG = 0x01
 SEED_KEY = bytes(range(32))
 
@@ -31,14 +27,6 @@ def _key_file(tmp_path, key: bytes, form: str = "hex"):
     else:
         path.write_bytes(key)
     return str(path)
-
-
-def _poll_until(link, until, timeout_s=OPEN_S) -> list:
-    got = []
-    deadline = time.monotonic() + timeout_s
-    while not until() and time.monotonic() < deadline:
-        got += link.poll(0.05)
-    return got
 
 
 @pytest.mark.parametrize("form", ["hex", "binary"])
@@ -71,7 +59,7 @@ def test_unsigned_and_wrongly_signed_packets_are_refused_and_counted(tmp_path):
             fake.send(spoof, codec=signed_codec(None))  # unsigned, as the vehicle
             fake.send(spoof, codec=signed_codec(secrets.token_bytes(32), link_id=7))
             fake.send(M.MAVLink_attitude_message(6, 0.1, 0, 0, 0, 0, 0))
-            got = _poll_until(link, lambda: link.stats.unsigned + link.stats.bad_signature >= 2
+            got = poll_until(link, lambda: link.stats.unsigned + link.stats.bad_signature >= 2
                               and link.stats.received >= 2)  # fmt: skip
             attitudes = [m for m in got if m.get_type() == "ATTITUDE"]
             assert [m.time_boot_ms for m in attitudes] == [6]

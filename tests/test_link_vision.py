@@ -6,20 +6,17 @@ LOCAL_NED estimate) was taken as vision and rejected ≈ 100 times a second as
 which real stacks forward, was dropped as foreign without a word.
 """
 
-import dataclasses
 import logging
 import math
 import time
 
 import pytest
-from fake_vehicle import FakeVehicle
+from fake_vehicle import ANY_STACK, FakeVehicle, poll_until
 
 from quadpilot.link.connection import LinkError, VehicleLink
-from quadpilot.link.profiles import SITL
 from quadpilot.link.wire import mavlink as M
 
 OPEN_S = 5.0
-ANY_STACK = dataclasses.replace(SITL, autopilot=None)
 VIO, OTHER = (1, M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY), (1, 198)
 BURST = 50
 
@@ -32,14 +29,6 @@ def _fc_odometry(t_us):
     return M.MAVLink_odometry_message(t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED,
                                       0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
                                       [0] * 21, [0] * 21, 0, 0, 0)  # fmt: skip
-
-
-def _collect(link, until, timeout_s=OPEN_S) -> list:
-    got = []
-    deadline = time.monotonic() + timeout_s
-    while not until(got) and time.monotonic() < deadline:
-        got += link.poll(0.05)
-    return got
 
 
 def _types(msgs, exclude=("HEARTBEAT",)):
@@ -55,7 +44,7 @@ def test_default_source_is_the_vision_component_not_the_fc():
             fake.send(M.MAVLink_local_position_ned_message(1, 0, 0, -1, 0, 0, 0))
             fake.send(_vision(2000), src=VIO)
             fake.send(_vision(3000), src=OTHER)  # a second vision sender: not mixed in
-            got = _collect(link, lambda g: link.stats.vision_other_source >= 1)
+            got = poll_until(link, lambda: link.stats.vision_other_source >= 1)
             assert _types(got) == [("LOCAL_POSITION_NED", 1), ("VISION_POSITION_ESTIMATE", 197)]
             assert link.vision_id == VIO
             assert link.stats.vision_from_fc == 1 and link.stats.vision_other_source == 1
@@ -72,7 +61,7 @@ def test_vision_from_an_unconfigured_id_is_counted_and_named_once_a_second(caplo
                 started = time.monotonic()
                 for i in range(BURST):
                     fake.send(_vision(1000 + i), src=OTHER)
-                got = _collect(link, lambda g: link.stats.vision_other_source >= BURST)
+                got = poll_until(link, lambda: link.stats.vision_other_source >= BURST)
                 elapsed_s = time.monotonic() - started
             assert not [m for m in got if m.get_type() == "VISION_POSITION_ESTIMATE"]
             assert link.stats.vision_other_source == BURST
