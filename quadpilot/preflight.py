@@ -229,8 +229,7 @@ def _streams(
         return [Check(f"{name} stream", None, "window 0: not sampled") for name in needed] + [
             Check("vision vs attitude", None, "window 0: not sampled")
         ]
-    for name, rate in needed.items():
-        link.set_message_rate(name, rate)
+    link.set_message_rate("ATTITUDE", needed["ATTITUDE"])  # vision streams on its own
     decoder = MeasurementDecoder(config.velocity_source)
     times = {name: [] for name in needed}
     rejected = {name: 0 for name in needed}

@@ -52,7 +52,8 @@ def _next_t_s(ap):
 def test_waits_for_vision_then_starts_tracking_at_the_first_measurements(gains):
     ap = Autopilot(gains, "hold")
     d = ap.step(5.0, _measurements(5.0, vision=False))
-    assert d.state == S.STARTING and d.u is None and ap.t0_s is None
+    assert d.state == S.STARTING and ap.t0_s is None
+    np.testing.assert_array_equal(d.u, gains.trim_u)  # level at hover until vision comes
     d = ap.step(5.01, _measurements(5.01, x_m=0.3))
     assert d.state == S.TRACKING and d.t_s == 0.0 and d.u is not None
     assert d.transition.old == S.STARTING and d.request is None

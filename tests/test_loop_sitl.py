@@ -56,8 +56,12 @@ def _loop(url, gains, limits=DEFAULT_LIMITS, on_tick=None):
     return link, loop
 
 
+# The vision system at the loop rate, as the in-process simulation measures every tick.
+VISION_AT_LOOP_RATE = {"SR_VPOS_HZ": 100.0, "SR_ODOM_HZ": 100.0}
+
+
 def _fly(lockstep_sitl, gains, duration_s, on_tick=None, **params):
-    with lockstep_sitl(**params) as (_, _, url):
+    with lockstep_sitl(**VISION_AT_LOOP_RATE, **params) as (_, _, url):
         link, loop = _loop(url, gains, on_tick=on_tick)
         try:
             loop.run(duration_s, WALL_BOUND_S)
@@ -232,7 +236,7 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_ga
 def test_bad_traffic_changes_nothing_and_is_counted(committed_gains, lockstep_sitl):
     gains = _gains(committed_gains, "direct")
     rng = np.random.default_rng(SEED)
-    own, foreign = codec(1, 1), codec(7, 1)
+    own, foreign = codec(1, 197), codec(7, 1)  # the vision system's component, a stranger
     injector = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent = {"junk": 0, "bad_crc": 0, "non_finite": 0, "foreign": 0, "replayed": 0}
 

@@ -2,7 +2,7 @@
 both as processes of their own, its resident set sampled from /proc at one and at
 ten minutes of flight time."""
 
-import re
+import json
 import subprocess
 import sys
 import time
@@ -13,7 +13,6 @@ LOOP_HZ = 250.0
 EARLY_S, LATE_S = 60.0, 600.0
 GROWTH_MAX_MB = 10.0
 WALL_BOUND_S = 900.0
-_LISTENING = re.compile(r"listening on 127\.0\.0\.1:(\d+)")
 
 
 def _rss_mb(pid: int) -> float:
@@ -41,17 +40,17 @@ def _flight_time_s(csv_path) -> float | None:
 
 
 def _sitl(log_path):
+    ready = log_path.with_suffix(".json")
     cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--clock", "lockstep",
            "--start", "hover", "--start-ned", "0,0,-3", "--rate", f"ATTITUDE={LOOP_HZ:g}",
            "--rate", f"VISION_POSITION_ESTIMATE={LOOP_HZ:g}", "--rate", f"ODOMETRY={LOOP_HZ:g}",
-           "--log-level", "info"]  # fmt: skip
+           "--ready-file", str(ready)]  # fmt: skip
     log = open(log_path, "w")  # noqa: SIM115 — closed by the caller's finally
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + 120.0
+    deadline = time.monotonic() + 300.0
     while time.monotonic() < deadline:
-        found = _LISTENING.search(log_path.read_text())
-        if found:
-            return proc, log, int(found.group(1))
+        if ready.exists():
+            return proc, log, int(json.loads(ready.read_text())["address"][1])
         assert proc.poll() is None, log_path.read_text()
         time.sleep(0.1)
     raise AssertionError(f"the SITL did not start: {log_path.read_text()}")

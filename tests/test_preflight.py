@@ -13,6 +13,7 @@ from sitl.config import SitlConfig
 from sitl.testing import running_sitl
 
 WINDOW_S = 0.5  # vehicle seconds of streams: 50 ATTITUDE at the 100 Hz loop rate
+PX4_READY = {"EKF2_EV_CTRL": 3}  # PX4's default 0 fuses no vision
 ARDUPILOT_READY = {"GUID_OPTIONS": 8, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6,
                    "EK3_SRC1_VELXY": 0, "EK3_SRC1_VELZ": 0}  # fmt: skip
 STALE_LATENCY_MS = 700.0  # older than the decoder's 0.5 s once it arrives
@@ -20,19 +21,12 @@ STALE_WINDOW_S = 1.2  # long enough for the delayed vision to arrive
 # A SITL answers at once: a missing position shows within half a second of wall time.
 QUICK = PreflightTimeouts(position_s=0.5, stream_extra_s=3.0)
 # quadpilot at aa49d5a against personalities that behave like the real stacks (issue 13):
-VISION_REQUEST = pytest.mark.xfail(
-    strict=True,
-    reason="issue 12: preflight asks the flight "
-    "controller for VISION_* streams (PX4 FAILED, ArduPilot "
-    "DENIED: vision comes from the vision system's component)",
-)
-INT32_PARAM = pytest.mark.xfail(
-    strict=True,
-    reason="issue 12: PX4 sends EKF2_EV_CTRL (INT32) "
-    "byte-wise; preflight reads it as a float (~1e-45) and its "
-    "default is 0",
-)
 ANY_STACK = SITL.__class__(**{**SITL.__dict__, "autopilot": None})
+
+
+ISSUE_12 = pytest.mark.xfail(
+    strict=True, reason="issue 12: start-up and preflight against the real stacks' rules"
+)
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +55,7 @@ def _failed(checks):
     return {name: c.fix for name, c in checks.items() if c.passed is False}
 
 
-@VISION_REQUEST
+@ISSUE_12
 @pytest.mark.parametrize("personality,params", [("ardupilot", ARDUPILOT_READY), ("px4", {})])
 def test_a_ready_vehicle_passes_every_check(gains, personality, params):
     checks = _preflight(gains, personality, params, vehicle=personality)
@@ -77,10 +71,8 @@ def test_a_ready_vehicle_passes_every_check(gains, personality, params):
          {"GUID_OPTIONS": "set GUID_OPTIONS 8"}),
         ("ardupilot", {**ARDUPILOT_READY, "GUID_TIMEOUT": 0.2},
          {"GUID_TIMEOUT": "set GUID_TIMEOUT 3"}),
-        pytest.param("px4", {"COM_OF_LOSS_T": 10.0}, {"COM_OF_LOSS_T": "set COM_OF_LOSS_T 1"},
-                     marks=INT32_PARAM),
-        pytest.param("px4", {"EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"},
-                     marks=INT32_PARAM),
+        ("px4", {**PX4_READY, "COM_OF_LOSS_T": 10.0}, {"COM_OF_LOSS_T": "set COM_OF_LOSS_T 1"}),
+        ("px4", {"EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"}),
         ("ardupilot", {"GUID_OPTIONS": 8},
          {"VISO_TYPE": "set VISO_TYPE 1", "EK3_SRC1_POSXY": "set EK3_SRC1_POSXY 6",
           "EK3_SRC1_VELXY": "set EK3_SRC1_VELXY 0", "EK3_SRC1_VELZ": "set EK3_SRC1_VELZ 0",
@@ -111,7 +103,6 @@ def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(committed_gai
     assert _failed(checks) == {"autopilot": "a gain file for attitude"}
 
 
-@VISION_REQUEST
 @pytest.mark.parametrize(
     "params,failed",
     [
@@ -119,12 +110,13 @@ def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(committed_gai
         ({"NOISE_ANG_DEG": 10.0}, {"vision vs attitude"}),
     ],
 )
+@ISSUE_12
 def test_each_stream_check_fails(gains, params, failed):
     checks = _preflight(gains, "px4", params)
     assert set(_failed(checks)) == failed
 
 
-@VISION_REQUEST
+@ISSUE_12
 def test_stale_vision_fails_as_bad_timestamps(gains):
     checks = _preflight(gains, "px4", {"VIS_LATENCY_MS": STALE_LATENCY_MS}, window_s=STALE_WINDOW_S)
     # Rejected vision leaves nothing to compare with the attitude either.
@@ -134,7 +126,6 @@ def test_stale_vision_fails_as_bad_timestamps(gains):
     assert "bad timestamps" in row.detail and row.fix.startswith("timestamps must increase")
 
 
-@VISION_REQUEST
 def test_command_exits_nonzero_and_prints_the_fix(capsys):
     params = {**ARDUPILOT_READY, "GUID_OPTIONS": 0}
     config = SitlConfig(connection="udpin:127.0.0.1:0", clock="realtime",

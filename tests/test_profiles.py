@@ -39,11 +39,10 @@ PROFILE = {"ardupilot": ARDUPILOT, "px4": PX4}
 SETPOINT_MODE_TEXT = {"ardupilot": "mode GUIDED", "px4": "mode OFFBOARD"}
 PRESTREAM_REFUSAL = "OFFBOARD: need >2 Hz setpoints for >1 s"
 # quadpilot at aa49d5a against personalities that behave like the real stacks (issue 13):
-REAL_STACK = pytest.mark.xfail(
-    strict=True,
-    reason="issue 12: start-up asks the flight controller "
-    "for VISION_* streams (PX4 FAILED, ArduPilot DENIED), arms PX4 in "
-    "its boot mode AUTO.LOITER and waits for a second GPS_GLOBAL_ORIGIN",
+
+
+ISSUE_12 = pytest.mark.xfail(
+    strict=True, reason="issue 12: start-up and preflight against the real stacks' rules"
 )
 
 
@@ -73,7 +72,7 @@ def _fly(url, profile, gains, airframe, duration_s, **kw):
     return result, seen
 
 
-@REAL_STACK
+@ISSUE_12
 @pytest.mark.parametrize("name", ["ardupilot", "px4"])
 def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
     airframe, gains, lockstep_sitl, name
@@ -91,7 +90,6 @@ def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
     assert seen["thrust_scale"] == pytest.approx(1.0, abs=FLOAT32_TOL)
 
 
-@REAL_STACK
 def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_not_track(
     airframe, gains, lockstep_sitl
 ):
@@ -117,7 +115,7 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
     assert flown.metrics().transient_s is None  # never settled within 1 cm
 
 
-@REAL_STACK
+@ISSUE_12
 def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(
     airframe, gains, lockstep_sitl
 ):

@@ -108,14 +108,16 @@ def test_timesync_answers_with_simulated_time():
 
 def test_message_intervals_are_honoured():
     lpos_us, imu_us, sim_s = 40_000, 12_500, 2.0
-    with running_sitl(_config()) as (_, client):
+    with running_sitl(_config(params={"SR_ODOM_HZ": 0.0})) as (_, client):
         for msg_id, interval in (
             (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, lpos_us),
             (M.MAVLINK_MSG_ID_HIGHRES_IMU, imu_us),
-            (M.MAVLINK_MSG_ID_ODOMETRY, -1),
         ):
             ack = client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
             assert ack.result == M.MAV_RESULT_ACCEPTED
+        # ODOMETRY is the vision system's stream (off by its own knob): not the FC's to set
+        ack = client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ODOMETRY, -1)
+        assert ack.result == M.MAV_RESULT_DENIED
         ack = client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1)
         assert ack.result == M.MAV_RESULT_DENIED  # ATTITUDE is the lockstep tick
         msgs = fly_lockstep(client, _level, sim_s)

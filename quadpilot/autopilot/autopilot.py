@@ -185,7 +185,7 @@ class Autopilot:
             self._saturated_since_s = None
         estimate = self.estimator.x_dev + self.gains.trim_state
         # 4. predict
-        if u is not None:
+        if u is not None and self.state != FlightState.STARTING:
             self.estimator.predict(u)
         transition = self.transitions[-1] if len(self.transitions) > before else None
         return Decision(
@@ -281,6 +281,8 @@ class Autopilot:
         return ref
 
     def _command(self, reference: np.ndarray) -> np.ndarray | None:
+        if self.state == FlightState.STARTING:  # answer the tick while vision comes in:
+            return self.gains.trim_u.copy()  # level at hover (a lockstep clock moves on)
         if self.state == FlightState.TRACKING:
             return self.servo.command(self.estimator.x_dev, reference)
         if self.state == FlightState.VISION_HOLD:

@@ -1,12 +1,14 @@
 """The main demo: the built-in SITL in lockstep, the descending spiral flown with
 the double integrator over MAVLink on 127.0.0.1, the metrics table, plots.
 
-Starts ``python -m sitl`` in a subprocess (lockstep clock, hover start high
-enough that the trajectory never reaches the ground, a free port), flies the
-trajectory with ``quadpilot fly``'s loop, lands, and stops the SITL.  Writes
-into --out: metrics.json, tracking_error.png, track_3d.png, flight.csv,
-flight.tlog and sitl.log.  Same trajectory, integrator, interface, noise and
---json options, and the same metric keys, as ``quadpilot simulate``.
+Starts ``python -m sitl`` in a subprocess of its own session (lockstep clock,
+hover start high enough that the trajectory never reaches the ground, the
+vision system at the loop rate, a free port it reports in sitl-ready.json),
+flies the trajectory with ``quadpilot fly``'s loop, lands, and stops the SITL;
+Ctrl-C lands first.  Writes into --out, and lists: flight.csv, flight.tlog,
+sitl.log, sitl-ready.json, tracking_error.png, track_3d.png, metrics.json.
+Same trajectory, integrator, interface, noise and --json options, and the
+same metric keys, as ``quadpilot simulate``.
 """
 
 from __future__ import annotations
@@ -14,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import re
 import subprocess
 import sys
 import time
@@ -23,10 +24,10 @@ from quadpilot.commands.common import add_flight_arguments, add_noise_arguments
 
 HELP = "fly the descending spiral over MAVLink against the built-in SITL (lockstep) and plot it"
 CLEARANCE_M = 2.0  # lowest point of the trajectory above the ground
-SITL_START_TIMEOUT_S = 30.0
+SITL_START_TIMEOUT_S = 600.0  # generous: a cold numba cache on a loaded machine
+SITL_SLOW_S = 10.0  # then say what takes the time
 SITL_STOP_TIMEOUT_S = 5.0
 PROGRESS_EVERY_S = 5.0
-_LISTENING = re.compile(r"listening on 127\.0\.0\.1:(\d+)")
 
 
 def add_arguments(p) -> None:
@@ -47,29 +48,45 @@ def start_height_m(trajectory_spec: str, duration_s: float) -> float:
     return max(lowest_down_m, 0.0) + CLEARANCE_M
 
 
-def start_sitl(args, height_m: float, log_path: str) -> tuple[subprocess.Popen, int]:
-    """The SITL subprocess and its UDP port (read from its log)."""
+def start_sitl(args, height_m: float, gains, out_dir: str) -> tuple[subprocess.Popen, int]:
+    """The SITL subprocess and its UDP port, from the file it writes once it is ready.
+
+    The SITL runs in a session of its own, so a Ctrl-C at the terminal reaches
+    only the demo, which lands the flight before it stops the SITL.  Its vision
+    system streams at the loop rate, as the in-process simulation measures.
+    """
     from quadpilot.errors import UserError
 
+    ready_path = os.path.join(out_dir, "sitl-ready.json")
+    log_path = os.path.join(out_dir, "sitl.log")
+    if os.path.exists(ready_path):
+        os.unlink(ready_path)
+    loop_hz = f"{gains.loop_rate_hz:g}"
     cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--clock", "lockstep",
            "--start", "hover", "--start-ned", f"0,0,{-height_m:g}", "--seed", str(args.seed),
-           "--noise", args.noise, "--wind", args.noise, "--log-level", "info"]  # fmt: skip
+           "--noise", args.noise, "--wind", args.noise, "--rate", f"ATTITUDE={loop_hz}",
+           "--rate", f"VISION_POSITION_ESTIMATE={loop_hz}", "--rate", f"ODOMETRY={loop_hz}",
+           "--ready-file", ready_path, "--log-level", "info"]  # fmt: skip
     if args.airframe:
         cmd += ["--airframe", args.airframe]
-    log_file = open(log_path, "w")  # noqa: SIM115 — the child writes it until stopped
-    proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT)
-    log_file.close()
-    deadline = time.monotonic() + SITL_START_TIMEOUT_S
-    while time.monotonic() < deadline:
-        with open(log_path) as f:
-            found = _LISTENING.search(f.read())
-        if found:
-            return proc, int(found.group(1))
+    with open(log_path, "w") as log_file:
+        proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT,
+                                start_new_session=True)  # fmt: skip
+    started = time.monotonic()
+    told = False
+    while time.monotonic() - started < SITL_START_TIMEOUT_S:
+        if os.path.exists(ready_path):
+            with open(ready_path) as f:
+                return proc, int(json.load(f)["address"][1])
         if proc.poll() is not None:
-            break
+            raise UserError(f"the SITL exited with status {proc.returncode} (see {log_path})")
+        if not told and time.monotonic() - started > SITL_SLOW_S:
+            print("demo: the SITL is still starting: on a first run numba compiles its "
+                  "physics (tens of seconds on a small machine)", file=sys.stderr)  # fmt: skip
+            told = True
         time.sleep(0.05)
     stop_sitl(proc)
-    raise UserError(f"the SITL did not start within {SITL_START_TIMEOUT_S:g} s (see {log_path})")
+    raise UserError(f"the SITL was not ready within {SITL_START_TIMEOUT_S:g} s (see {log_path})")
 
 
 def stop_sitl(proc: subprocess.Popen) -> None:
@@ -114,7 +131,7 @@ def run(args) -> int:
     output_dir(args.out, "--out")
     what = f"{args.interface} interface, {args.integrators} integrators, {args.duration:g} s"
     print(f"demo: SITL in lockstep, {args.trajectory} from {height_m:g} m, {what}", file=sys.stderr)
-    proc, port = start_sitl(args, height_m, os.path.join(args.out, "sitl.log"))
+    proc, port = start_sitl(args, height_m, gains, args.out)
     tune_process()
     try:
         result = fly(
@@ -137,6 +154,8 @@ def run(args) -> int:
     paths.append(os.path.join(args.out, "metrics.json"))
     with open(paths[-1], "w") as f:
         json.dump(summary, f, indent=2)
+    logs = ("flight.csv", "flight.tlog", "sitl.log", "sitl-ready.json")
+    paths = [os.path.join(args.out, name) for name in logs] + paths
     if not args.json:
         for path in paths:
             print(f"wrote {path}")

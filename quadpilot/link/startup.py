@@ -1,15 +1,17 @@
 """Bringing a vehicle from "connected" to "flying our setpoints", the profile's way.
 
 ``start_vehicle`` runs the procedure a vehicle profile (``link.profiles``)
-prescribes, in this order: the streams the loop needs (and off the ones it
-does not), the thrust factor from the vehicle's hover parameter and — for a
-stack that flies the quaternion's yaw — its yaw angle gain, ArduPilot's EKF
-origin and the wait for LOCAL_POSITION_NED, then arming and the setpoint
-mode in the profile's order, with PX4's pre-stream of level hover setpoints
-before OFFBOARD.  Last it requests one sample of each stream, so tick 0 has
-every measurement even where the vehicle's clock waits for our first
-setpoint (SITL lockstep).  It returns the ``SetpointAdapter`` the flight's
-setpoints go through.
+prescribes, in this order: the flight controller's ATTITUDE stream at the
+loop rate (it ticks the loop) and off the streams the loop does not use —
+never VISION_* or ODOMETRY: the flight controller does not produce them, the
+vision system streams them itself —, the thrust factor from the vehicle's
+hover parameter and, for a stack that flies the quaternion's yaw, its yaw
+angle gain, ArduPilot's EKF origin and the wait for LOCAL_POSITION_NED, then
+arming and the setpoint mode in the profile's order, with PX4's pre-stream
+of level hover setpoints before OFFBOARD.  Last it sends one level hover
+setpoint: a vehicle whose clock waits for our first setpoint (SITL lockstep)
+starts it, and its next ATTITUDE is tick 0.  It returns the
+``SetpointAdapter`` the flight's setpoints go through.
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ class StartupConfig:
 
 
 def needed_streams(dt_s: float, config: StartupConfig) -> dict[str, float]:
-    """Message name -> rate (Hz) the loop needs: ATTITUDE ticks it, vision feeds the filter."""
+    """Message name -> rate (Hz) the loop needs: ATTITUDE from the flight controller ticks
+    it; vision and velocity from the vision system feed the filter."""
     loop_hz = 1.0 / dt_s
     vision_hz = config.vision_rate_hz or loop_hz
     return {"ATTITUDE": loop_hz, "VISION_POSITION_ESTIMATE": vision_hz,
@@ -56,12 +59,9 @@ def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> Set
     """The profile's start-up procedure on an open link; the flight's setpoint adapter."""
     profile = link.profile
     adapter = SetpointAdapter(profile, gains.interface, gains.input_row)
-    needed = needed_streams(gains.dt_s, config)
     for name in profile.unused_streams:
-        if name not in needed:
-            link.set_message_rate(name, 0.0)
-    for name, rate in needed.items():
-        link.set_message_rate(name, rate)
+        link.set_message_rate(name, 0.0, optional=True)
+    link.set_message_rate("ATTITUDE", 1.0 / gains.dt_s)
     adapter.thrust_scale = _thrust_scale(link, gains)
     if profile.yaw_from_quaternion and gains.interface != "direct":
         gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)
@@ -80,8 +80,7 @@ def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> Set
     else:
         link.enter_setpoint_mode()
         link.arm()
-    for name in reversed(needed):  # ATTITUDE last: it is tick 0
-        link.request_message(name)
+    link.send(encode(adapter.setpoint(gains.trim_u, 0.0), link.target(), 0))
     return adapter
 
 

@@ -2,8 +2,9 @@
 
 No real stack behind it: MAV_AUTOPILOT_GENERIC, custom modes 1 OFFBOARD,
 2 HOLD, 3 LAND (starting in HOLD), every parameter REAL32, a position
-estimate always, vision sent as the flight controller, streams as configured
-by the SR_* parameters.  quadpilot's own SITL profile flies it.
+estimate always, vision sent from the vision system's own component
+(1,197, as a motion-capture bridge would), streams as configured by the SR_*
+parameters.  quadpilot's own SITL profile flies it.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ GENERIC = Personality(
     loss_action=lambda params: LossAction("HOLD", land_after_param="FS_LAND_DELAY_S"),
     commander=Commander,
     endpoints=(Endpoint("udpin", "127.0.0.1", 14560),),
+    vision_component=M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
     stream_rates=STREAM_RATES,
     capabilities=(
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
