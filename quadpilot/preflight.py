@@ -40,7 +40,7 @@ DEFAULT_WINDOW_S = 2.0  # seconds of the vehicle's clock to sample the streams
 TICKS_INSIDE = 10
 TIMEOUT_MAX_S = 5.0
 HOVER_RANGE = (0.1, 0.8)
-HOVER_RATIO = (0.5, 2.0)
+HOVER_RATIO = (0.95, 1.05)  # an 8 % hover error was a 3 cm height bias on real ArduPilot
 RATE_FRACTION = 0.8
 AGREE_DEG = 3.0
 GUID_OPTION_THRUST = 8
@@ -53,7 +53,10 @@ ARDUPILOT_VISION = {
     "EK3_SRC1_POSZ": ((_BARO, _EXTNAV), _BARO),
     "EK3_SRC1_VELXY": ((_NONE, _EXTNAV), _NONE),
     "EK3_SRC1_VELZ": ((_NONE, _EXTNAV), _NONE),
+    "GPS1_TYPE": ((0,), 0),  # no GPS indoors: the EKF takes its position from vision
 }
+# ArduPilot reads these at boot only: a new value acts after a reboot.
+ARDUPILOT_REBOOT_ONLY = ("VISO_TYPE", "GPS1_TYPE")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,8 +185,10 @@ def _hover(profile: VehicleProfile, params: _Params, model_hover: float) -> Chec
     lo, hi = HOVER_RANGE
     if lo <= value <= hi and HOVER_RATIO[0] <= ratio <= HOVER_RATIO[1]:
         return Check(name, True, detail)
-    return Check(name, False, detail, f"set {name} to the measured hover thrust, "
-                 f"{lo:g}..{hi:g}, or fix the airframe file")  # fmt: skip
+    band = f"{HOVER_RATIO[0]:g}..{HOVER_RATIO[1]:g}"
+    return Check(name, False, detail, f"set {name} to the measured hover thrust "
+                 f"({model_hover:.3f} is the model's; within {band} of it), or fix the "
+                 "airframe file")  # fmt: skip
 
 
 def _vision_settings(profile: VehicleProfile, params: _Params) -> list[Check]:
@@ -194,7 +199,9 @@ def _vision_settings(profile: VehicleProfile, params: _Params) -> list[Check]:
             if value is None:
                 out.append(_missing(name))
             elif int(value) in allowed:
-                out.append(Check(name, True, f"{int(value)}"))
+                boot = " (read at boot: reboot if you just set it)" if (
+                    name in ARDUPILOT_REBOOT_ONLY) else ""  # fmt: skip
+                out.append(Check(name, True, f"{int(value)}{boot}"))
             else:
                 want = " or ".join(str(v) for v in allowed)
                 out.append(Check(name, False, f"{int(value)}, need {want}", f"set {name} {fix}"))
@@ -216,8 +223,10 @@ def _position(link: VehicleLink, timeout_s: float) -> Check:
         link.set_origin()
         link.wait_for("LOCAL_POSITION_NED", timeout_s, request=True)
     except LinkError as exc:
-        return Check("position", False, str(exc), "see the vision settings above; "
-                     "the vision system must be sending")  # fmt: skip
+        boot = " or ".join(ARDUPILOT_REBOOT_ONLY)
+        return Check("position", False, str(exc), "see the vision settings above; the vision "
+                     f"system must be sending; after setting {boot}, reboot the flight "
+                     "controller")  # fmt: skip
     return Check("position", True, "origin set, LOCAL_POSITION_NED arrives")
 
 
@@ -256,25 +265,33 @@ def _streams(
                               for a in ("roll", "pitch", "yaw")])  # fmt: skip
         link.keepalive()
     span_s = (last_s - first_s) if first_s is not None else 0.0
-    checks = [_stream_check(n, r, times[n], rejected[n], span_s) for n, r in needed.items()]
+    checks = [_stream_check(n, r, times[n], rejected[n], span_s, link.vision_ignored_from)
+              for n, r in needed.items()]  # fmt: skip
     checks.append(_agreement(diffs))
     return checks
 
 
-def _stream_check(name, rate_hz, times, rejected, span_s) -> Check:
+def _stream_check(name, rate_hz, times, rejected, span_s, ignored_vision) -> Check:
     label = f"{name} stream"
     got_hz = len(times) / span_s if span_s > 0 else 0.0
     detail = f"{got_hz:.0f} Hz (need {rate_hz:g}), {rejected} bad timestamps"
+    from_vision = name != "ATTITUDE"
     if rejected:
         return Check(label, False, detail, "timestamps must increase and vision must be "
                      "recent: check the sender's clock and latency")  # fmt: skip
+    if not times and from_vision and ignored_vision is not None:
+        ids = f"{ignored_vision[0]},{ignored_vision[1]}"
+        return Check(label, False, f"no samples from the vision source; vision came from {ids}",
+                     f"pass --vision-id {ids}")  # fmt: skip
     if not times:
-        return Check(label, False, "no samples (is the vehicle's clock running?)",
-                     f"stream {name} at {rate_hz:g} Hz (a lockstep SITL holds its "
-                     "clock until the first setpoint: use --preflight-window 0)")  # fmt: skip
+        where = "the vision system must send it" if from_vision else (
+            "a lockstep SITL holds its clock until the first setpoint: use "
+            "--preflight-window 0")  # fmt: skip
+        return Check(label, False, "no samples", f"stream {name} at {rate_hz:g} Hz ({where})")
     if got_hz < RATE_FRACTION * rate_hz:
-        return Check(label, False, detail, f"stream {name} at {rate_hz:g} Hz "
-                     "(SET_MESSAGE_INTERVAL was asked; check the sender and the link)")  # fmt: skip
+        who = ("from the vision system: its own setting, the FC does not produce it"
+               if from_vision else "SET_MESSAGE_INTERVAL was asked; check the link")  # fmt: skip
+        return Check(label, False, detail, f"stream {name} at {rate_hz:g} Hz or more ({who})")
     return Check(label, True, detail)
 
 

@@ -15,6 +15,15 @@ from sitl.testing import running_sitl
 REPO = Path(__file__).resolve().parent.parent
 GAINS_DIR = REPO / "gains"
 SITL_START_Z_M = -3.0  # hover start: high enough that no test trajectory reaches the ground
+# The model's normalized hover thrust, which the vehicle's hover parameter must match.
+MODEL_HOVER = float(load_gains(GAINS_DIR / "attitude-2int.json").trim_u[3])
+# Parameters that make each personality ready to fly our attitude setpoints on vision
+# (their defaults are the real stacks': PX4 EKF2_EV_CTRL 0 fuses no vision, hover 0.5;
+# ArduPilot reads thrust as a climb rate, has no vision source, GPS on, hover 0.39).
+PX4_READY = {"EKF2_EV_CTRL": 3, "MPC_THR_HOVER": MODEL_HOVER}
+ARDUPILOT_VISION = {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "GPS1_TYPE": 0, "EK3_SRC1_VELXY": 0,
+                    "EK3_SRC1_VELZ": 0, "MOT_THST_HOVER": MODEL_HOVER}  # fmt: skip
+ARDUPILOT_READY = {**ARDUPILOT_VISION, "GUID_OPTIONS": 8}
 
 
 @pytest.fixture(scope="session")

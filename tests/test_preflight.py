@@ -3,7 +3,7 @@
 is made to fail by one wrong setting, with the exact fix in its row."""
 
 import pytest
-from conftest import GAINS_DIR
+from conftest import ARDUPILOT_READY, GAINS_DIR, MODEL_HOVER, PX4_READY
 
 from quadpilot.cli import main
 from quadpilot.link.connection import VehicleLink
@@ -13,20 +13,13 @@ from sitl.config import SitlConfig
 from sitl.testing import running_sitl
 
 WINDOW_S = 0.5  # vehicle seconds of streams: 50 ATTITUDE at the 100 Hz loop rate
-PX4_READY = {"EKF2_EV_CTRL": 3}  # PX4's default 0 fuses no vision
-ARDUPILOT_READY = {"GUID_OPTIONS": 8, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6,
-                   "EK3_SRC1_VELXY": 0, "EK3_SRC1_VELZ": 0}  # fmt: skip
+POSITION_FIX = ("see the vision settings above; the vision system must be sending; after "
+                "setting VISO_TYPE or GPS1_TYPE, reboot the flight controller")  # fmt: skip
 STALE_LATENCY_MS = 700.0  # older than the decoder's 0.5 s once it arrives
 STALE_WINDOW_S = 1.2  # long enough for the delayed vision to arrive
 # A SITL answers at once: a missing position shows within half a second of wall time.
 QUICK = PreflightTimeouts(position_s=0.5, stream_extra_s=3.0)
-# quadpilot at aa49d5a against personalities that behave like the real stacks (issue 13):
 ANY_STACK = SITL.__class__(**{**SITL.__dict__, "autopilot": None})
-
-
-ISSUE_12 = pytest.mark.xfail(
-    strict=True, reason="issue 12: start-up and preflight against the real stacks' rules"
-)
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +48,7 @@ def _failed(checks):
     return {name: c.fix for name, c in checks.items() if c.passed is False}
 
 
-@ISSUE_12
-@pytest.mark.parametrize("personality,params", [("ardupilot", ARDUPILOT_READY), ("px4", {})])
+@pytest.mark.parametrize("personality,params", [("ardupilot", ARDUPILOT_READY), ("px4", PX4_READY)])
 def test_a_ready_vehicle_passes_every_check(gains, personality, params):
     checks = _preflight(gains, personality, params, vehicle=personality)
     assert all_passed(checks.values()), _failed(checks)
@@ -72,14 +64,18 @@ def test_a_ready_vehicle_passes_every_check(gains, personality, params):
         ("ardupilot", {**ARDUPILOT_READY, "GUID_TIMEOUT": 0.2},
          {"GUID_TIMEOUT": "set GUID_TIMEOUT 3"}),
         ("px4", {**PX4_READY, "COM_OF_LOSS_T": 10.0}, {"COM_OF_LOSS_T": "set COM_OF_LOSS_T 1"}),
-        ("px4", {"EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"}),
-        ("ardupilot", {"GUID_OPTIONS": 8},
+        ("px4", {**PX4_READY, "EKF2_EV_CTRL": 4}, {"EKF2_EV_CTRL": "set EKF2_EV_CTRL 7"}),
+        ("ardupilot", {"GUID_OPTIONS": 8, "MOT_THST_HOVER": MODEL_HOVER},
          {"VISO_TYPE": "set VISO_TYPE 1", "EK3_SRC1_POSXY": "set EK3_SRC1_POSXY 6",
           "EK3_SRC1_VELXY": "set EK3_SRC1_VELXY 0", "EK3_SRC1_VELZ": "set EK3_SRC1_VELZ 0",
-          "position": "see the vision settings above; the vision system must be sending"}),
+          "GPS1_TYPE": "set GPS1_TYPE 0", "position": POSITION_FIX}),
         ("ardupilot", {**ARDUPILOT_READY, "EK3_SRC1_POSZ": 3},
-         {"EK3_SRC1_POSZ": "set EK3_SRC1_POSZ 1", "position":
-          "see the vision settings above; the vision system must be sending"}),
+         {"EK3_SRC1_POSZ": "set EK3_SRC1_POSZ 1", "position": POSITION_FIX}),
+        ("ardupilot", {**ARDUPILOT_READY, "MOT_THST_HOVER": 0.39},
+         {"MOT_THST_HOVER": "set MOT_THST_HOVER to the measured hover thrust (0.344 is the "
+                            "model's; within 0.95..1.05 of it), or fix the airframe file"}),
+        ("px4", {"EKF2_EV_CTRL": 3}, {"MPC_THR_HOVER": "set MPC_THR_HOVER to the measured "
+         "hover thrust (0.344 is the model's; within 0.95..1.05 of it), or fix the airframe file"}),
     ],
 )  # fmt: skip
 def test_each_parameter_check_fails_with_its_fix(gains, personality, params, failed):
@@ -106,19 +102,21 @@ def test_wrong_vehicle_and_wrong_interface_fail_the_identity_check(committed_gai
 @pytest.mark.parametrize(
     "params,failed",
     [
-        ({"VIS_DROP_PCT": 60.0}, {"VISION_POSITION_ESTIMATE stream", "ODOMETRY stream"}),
-        ({"NOISE_ANG_DEG": 10.0}, {"vision vs attitude"}),
+        (
+            {**PX4_READY, "VIS_DROP_PCT": 80.0},  # 50 Hz vision at 10 Hz, need 25
+            {"VISION_POSITION_ESTIMATE stream", "ODOMETRY stream"},
+        ),
+        ({**PX4_READY, "NOISE_ANG_DEG": 10.0}, {"vision vs attitude"}),
     ],
 )
-@ISSUE_12
 def test_each_stream_check_fails(gains, params, failed):
     checks = _preflight(gains, "px4", params)
     assert set(_failed(checks)) == failed
 
 
-@ISSUE_12
 def test_stale_vision_fails_as_bad_timestamps(gains):
-    checks = _preflight(gains, "px4", {"VIS_LATENCY_MS": STALE_LATENCY_MS}, window_s=STALE_WINDOW_S)
+    checks = _preflight(gains, "px4", {**PX4_READY, "VIS_LATENCY_MS": STALE_LATENCY_MS},
+                        window_s=STALE_WINDOW_S)  # fmt: skip
     # Rejected vision leaves nothing to compare with the attitude either.
     assert set(_failed(checks)) == {"VISION_POSITION_ESTIMATE stream", "ODOMETRY stream",
                                     "vision vs attitude"}  # fmt: skip

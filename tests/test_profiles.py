@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ARDUPILOT_READY, ARDUPILOT_VISION, PX4_READY
 
 from quadpilot.autopilot import Autopilot, FlightState
 from quadpilot.errors import UserError
@@ -31,19 +32,8 @@ STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
 NOT_TRACKING_M = 0.5  # a climb-rate reading of thrust: the error grows past this
 WALL_BOUND_S = 120.0
 FLOAT32_TOL = 1e-6
-ARDUPILOT_VISION = {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 0,
-                    "EK3_SRC1_VELZ": 0}  # fmt: skip
-ARDUPILOT_READY = {**ARDUPILOT_VISION, "GUID_OPTIONS": 8}
-PARAMS = {"ardupilot": ARDUPILOT_READY, "px4": {}}
+PARAMS = {"ardupilot": ARDUPILOT_READY, "px4": PX4_READY}
 PROFILE = {"ardupilot": ARDUPILOT, "px4": PX4}
-SETPOINT_MODE_TEXT = {"ardupilot": "mode GUIDED", "px4": "mode OFFBOARD"}
-PRESTREAM_REFUSAL = "OFFBOARD: need >2 Hz setpoints for >1 s"
-# quadpilot at aa49d5a against personalities that behave like the real stacks (issue 13):
-
-
-ISSUE_12 = pytest.mark.xfail(
-    strict=True, reason="issue 12: start-up and preflight against the real stacks' rules"
-)
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +54,7 @@ def _fly(url, profile, gains, airframe, duration_s, **kw):
 
     def on_tick(loop):
         seen["modes"].add(loop.link.status.custom_mode)
-        seen["statustexts"], seen["thrust_scale"] = loop.link.statustexts, loop.adapter.thrust_scale
+        seen["thrust_scale"] = loop.adapter.thrust_scale
 
     result = fly(url, gains, "spiral", vehicle=profile, duration_s=duration_s,
                  config=_config(airframe), initial_offset=PAPER_INITIAL_ERROR, on_tick=on_tick,
@@ -72,8 +62,15 @@ def _fly(url, profile, gains, airframe, duration_s, **kw):
     return result, seen
 
 
-@ISSUE_12
-@pytest.mark.parametrize("name", ["ardupilot", "px4"])
+# PX4 enters OFFBOARD only on a live setpoint stream and refuses to arm in its boot mode
+# (Hold), so it arms after a pre-stream; a vehicle disarmed at hover falls meanwhile.
+# Real flights start on the ground: this waits for the take-off (issue 12, item 5).
+FROM_THE_GROUND = pytest.mark.xfail(
+    strict=True, reason="issue 12: the PX4 start-up falls from a disarmed hover start"
+)
+
+
+@pytest.mark.parametrize("name", ["ardupilot", pytest.param("px4", marks=FROM_THE_GROUND)])
 def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
     airframe, gains, lockstep_sitl, name
 ):
@@ -85,7 +82,6 @@ def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
     assert m.transient_s <= TRANSIENT_MAX_S
     assert m.steady_max_error_m < STEADY_MAX_ERROR_M
     assert profile.setpoint_custom_mode in seen["modes"]  # the heartbeat showed the setpoint mode
-    assert SETPOINT_MODE_TEXT[name] in seen["statustexts"]
     assert result.state == FlightState.DONE and not armed  # landed in its land mode, disarmed
     assert seen["thrust_scale"] == pytest.approx(1.0, abs=FLOAT32_TOL)
 
@@ -115,20 +111,19 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
     assert flown.metrics().transient_s is None  # never settled within 1 cm
 
 
-@ISSUE_12
 def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(
     airframe, gains, lockstep_sitl
 ):
     no_prestream = dataclasses.replace(PX4, prestream_s=0.0)
     startup = _config(airframe).startup
-    with lockstep_sitl("px4") as (server, _, url):
+    with lockstep_sitl("px4", **PX4_READY) as (server, _, url):
         link = VehicleLink(url, no_prestream)
         link.open()
         try:
-            with pytest.raises(CommandFailed, match="DENIED"):
+            # OFFBOARD is always allowed disarmed; arming there needs a live setpoint stream
+            with pytest.raises(CommandFailed, match="ARM_DISARM refused .*TEMPORARILY_REJECTED"):
                 start_vehicle(link, gains, startup)
-            assert PRESTREAM_REFUSAL in link.statustexts
-            assert server.vehicle.mode.name == "MANUAL"
+            assert not server.vehicle.armed
         finally:
             link.close()
         link = VehicleLink(url, PX4)

@@ -190,6 +190,7 @@ class VehicleLink:
         self._signing_key = signing_key
         self.stats = LinkStats()
         self.status: VehicleStatus | None = None
+        self.vision_ignored_from: tuple[int, int] | None = None  # the last ignored source
         self.heartbeat_wall_s: float | None = None  # time.monotonic() of its last heartbeat
         self.statustexts: list[str] = []
         self.capabilities: int | None = None  # AUTOPILOT_VERSION.capabilities, once seen
@@ -484,6 +485,7 @@ class VehicleLink:
         else:
             self.stats.foreign += 1
             self.stats.vision_other_source += 1
+            self.vision_ignored_from = source
             taken = self._vision.locked
             now_from = f"from {taken[0]},{taken[1]}" if taken else \
                 f"only from system {self.vehicle_id[0]}"  # fmt: skip

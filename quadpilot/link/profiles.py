@@ -138,8 +138,8 @@ PX4 = VehicleProfile(
         )
     ),  # fmt: skip
     land_mode=(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_AUTO, _PX4_LAND),
-    arm_before_mode=True,  # arm in MANUAL, pre-stream, then OFFBOARD
-    prestream_s=1.5,  # PX4 wants > 1 s of > 2 Hz setpoints before OFFBOARD
+    arm_before_mode=False,  # pre-stream, OFFBOARD, arm there (Hold refuses without a position)
+    prestream_s=1.5,  # PX4 enters OFFBOARD only on a live setpoint stream (> 1 s here)
     needs_origin=False,
     disarms_on_touchdown=True,
     interfaces=("attitude",),
