@@ -72,3 +72,10 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
 def wrap_pi(angle_rad: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def heading_rotation(psi_rad: float) -> np.ndarray:
+    """2×2 R with (north, east) = R @ (forward, right) of the heading frame: the NED
+    horizontal axes turned by ψ about down, where the hover linearization (ψ = 0) holds."""
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    return np.array([[c, -s], [s, c]])
