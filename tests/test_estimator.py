@@ -1,4 +1,5 @@
-"""The runtime estimator against filterpy's own KalmanFilter.update/predict, and
+"""The runtime estimator against filterpy's own KalmanFilter.update/predict on the model
+turned to the heading, its fusion at a delayed horizon against the on-time filter, and
 its rejection of bad measurements."""
 
 import math
@@ -14,9 +15,11 @@ TICKS = 60
 SEED = 3
 TOL = 1e-12
 RTOL = 1e-12  # the open-loop run grows some states to 1e5: equal to rounding, not to 1e-12 absolute
+DELAY_RTOL = 1e-9  # the delayed filter's P goes through the same steps in another grouping
 VISION = ("X", "Y", "Z")
 ODOMETRY = ("u", "v", "w")
 ATTITUDE = ("P", "Q", "R")
+DELAY_TICKS = 6
 
 
 @pytest.fixture(scope="module", params=["direct-2int", "attitude-2int-heading"])
@@ -24,10 +27,17 @@ def gains(request, committed_gains):
     return committed_gains(request.param)
 
 
+def _turned(gains, psi):
+    """(F, B, Q) of the design model in the heading frame at ψ: T Φ Tᵀ, T Γ, T Q_d Tᵀ."""
+    T = np.eye(len(gains.state_names))
+    i, j = gains.state_names.index("X"), gains.state_names.index("Y")
+    T[np.ix_([i, j], [i, j])] = [[math.cos(psi), -math.sin(psi)], [math.sin(psi), math.cos(psi)]]
+    return T @ gains.model.Phi @ T.T, T @ gains.model.Gamma, T @ gains.kalman.Qd @ T.T
+
+
 def _reference(gains, est):
-    """A plain filterpy filter with the estimator's model and starting point."""
+    """A plain filterpy filter with the estimator's starting point."""
     kf = KalmanFilter(dim_x=len(gains.state_names), dim_z=len(gains.output_names), dim_u=4)
-    kf.F, kf.B, kf.Q = gains.model.Phi.copy(), gains.model.Gamma.copy(), gains.kalman.Qd.copy()
     kf.x, kf.P = est.kf.x.copy(), est.kf.P.copy()
     return kf
 
@@ -49,9 +59,9 @@ def _filterpy_update(gains, kf, values, u_held):
     kf.update(np.array(list(values.values())) - trim_y - D @ u_held, R=R, H=H)
 
 
-def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
-    """Full sets, subsets, no measurement, and two updates in one tick; a set that
-    repeats the last tick's uses the update ``predict`` prepared, others build theirs."""
+def test_split_update_equals_filterpy_on_mixed_rates_at_any_heading(gains):
+    """Full sets, subsets, no measurement, and two updates in one tick, each tick's
+    prediction at its own heading."""
     rng = np.random.default_rng(SEED)
     est = StateEstimator(gains, initial_std={"X": 0.01, "u": 0.1, "P": 0.02})
     x16 = gains.trim_x.copy()
@@ -73,13 +83,78 @@ def test_split_update_equals_filterpy_update_on_mixed_rates(gains):
                 _filterpy_update(gains, kf, values, u_held)
                 np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
         u = gains.trim_u + rng.normal(0.0, 0.01, 4) * gains.servo.input_limits
-        est.predict(u)
+        psi = rng.uniform(-math.pi, math.pi)
+        est.predict(u, psi)
         u_held = u - gains.trim_u
-        kf.predict(u=u_held)
+        F, B, Q = _turned(gains, psi)
+        kf.predict(u=u_held, B=B, F=F, Q=Q)
         np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
         if k % 2 == 0:  # on odd ticks the next update does the deferred covariance work
             est.catch_up()
             np.testing.assert_allclose(est.kf.P, kf.P, rtol=1e-9, atol=TOL)
+
+
+def test_a_delayed_horizon_is_the_on_time_filter_late_and_brought_to_now(gains):
+    """Vision DELAY_TICKS late, fused at a horizon that far behind: the horizon's estimate
+    and covariance are the on-time filter's of DELAY_TICKS ago, and the estimate now is
+    that one carried forward through the inputs and headings since."""
+    rng = np.random.default_rng(SEED)
+    dt = gains.dt_s
+    on_time, late = StateEstimator(gains), StateEstimator(gains, fusion_delay_s=DELAY_TICKS * dt)
+    for est in (on_time, late):
+        est.reset(gains.trim_x)
+    attitude = ATTITUDE + tuple(n for n in ("psi",) if n in gains.output_names)
+    priors, covariances, steps, in_flight = [], [], [], []
+    x_true = np.zeros(len(gains.state_names))
+    for k in range(TICKS):
+        t = 5.0 + k * dt  # any clock the measurements share
+        on_time.catch_up()
+        priors.append(on_time.x_dev.copy())
+        covariances.append(on_time.kf.P.copy())
+        vision = _absolute(gains, VISION + ODOMETRY, x_true, rng)
+        gyro = _absolute(gains, attitude, x_true, rng)
+        on_time.update(gyro)  # in the order the late filter's tick holds them
+        on_time.update(vision)
+        late.open_tick(t)
+        late.update(gyro, t)
+        in_flight.append((vision, t))
+        if len(in_flight) > DELAY_TICKS:
+            late.update(*in_flight.pop(0))
+        late.fuse_due()
+        if k >= DELAY_TICKS:
+            horizon = k - DELAY_TICKS + 1  # the first tick the horizon has not fused
+            late.catch_up()
+            np.testing.assert_allclose(late.kf.x, priors[horizon], rtol=RTOL, atol=TOL)
+            np.testing.assert_allclose(late.kf.P, covariances[horizon], rtol=DELAY_RTOL, atol=TOL)
+            now = priors[horizon]
+            for F, B, du in steps[horizon:]:
+                now = F @ now + B @ du
+            np.testing.assert_allclose(late.x_dev, now, rtol=RTOL, atol=TOL)
+        u = gains.trim_u + rng.normal(0.0, 0.01, 4) * gains.servo.input_limits
+        psi = rng.uniform(-math.pi, math.pi)
+        for est in (on_time, late):
+            est.predict(u, psi)
+        F, B, _ = _turned(gains, psi)
+        steps.append((F, B, u - gains.trim_u))
+        x_true = F @ x_true + B @ (u - gains.trim_u)
+    assert late.late == 0
+
+
+def test_a_measurement_later_than_the_delay_is_fused_at_the_horizon_and_counted(gains):
+    dt = gains.dt_s
+    est = StateEstimator(gains, fusion_delay_s=2 * dt)
+    est.reset(gains.trim_x)
+    for k in range(5):
+        est.open_tick(k * dt)
+        est.fuse_due()
+        est.predict(gains.trim_u, 0.0)
+    est.open_tick(5 * dt)
+    vision = _absolute(gains, VISION, np.zeros(len(gains.state_names)), np.random.default_rng(1))
+    est.update(vision, 0.0)  # captured five ticks ago
+    assert est.late == 1
+    before = est.kf.x.copy()
+    est.fuse_due()
+    assert not np.array_equal(est.kf.x, before)  # it was fused, at the horizon
 
 
 @pytest.mark.parametrize(
@@ -100,7 +175,7 @@ def test_bad_measurements_are_rejected_counted_and_change_nothing(gains, values,
         faulted.update(values)
     assert (faulted.rejected, clean.rejected) == (1, 0)
     for est in (clean, faulted):
-        est.predict(gains.trim_u)
+        est.predict(gains.trim_u, 0.0)
         est.catch_up()
     np.testing.assert_array_equal(faulted.x_dev, clean.x_dev)
     np.testing.assert_array_equal(faulted.kf.P, clean.kf.P)

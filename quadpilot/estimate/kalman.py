@@ -1,25 +1,41 @@
-"""The runtime state estimator: a filterpy ``KalmanFilter`` on the gain file's model.
+"""The runtime state estimator: a filterpy ``KalmanFilter`` on the gain file's model,
+turned to the vehicle's heading, with late measurements fused at their capture time.
 
-The filter estimates the reduced state as a deviation from trim.  One
-``predict`` per control tick with the input held since the last tick; each
-measurement updates with its own rows of H and R (vision at its rate, gyro at
-its own), so multi-rate sensors need no resampling.  The reduced model's
-feedthrough D (rotor spin-up seen by the gyro) is removed from the
-measurement with the input the rotors are actually following.
+The filter estimates the reduced state as a deviation from trim, positions in
+NED.  The design model is linearized at ψ = 0; at heading ψ the same model
+holds in the heading frame, so each prediction uses it turned to the current
+heading: x⁻ = F x⁺ + B (u − u_trim) with F = T Φ Tᵀ, B = T Γ, Q = T Q_d Tᵀ,
+T(ψ) the heading rotation of the X, Y pair (``frames.heading_rotation``).
+Measurements need no turning: vision measures X Y Z in NED, the velocity and
+the gyro are in body axes.
 
-The measurement update is filterpy's (K = PHᵀ(HPHᵀ + R)⁻¹, x += K(z - Hx),
-Joseph-form P) and the prediction filterpy's (x = Φx + Γu, P = α²ΦPΦᵀ + Q),
-split in time so the message-in → setpoint-out path holds only the state
-steps: the gain depends on the prior covariance alone, so every covariance
-step runs in ``catch_up``, after the setpoint is out, which also prepares the
-update's affine form for the measurement set the last tick saw,
-x⁺ = c + K z with c = x⁻ − K ŷ (ŷ the predicted output), so a tick's update
-is one product.  ``tests/test_estimator.py`` checks the split against
-``KalmanFilter.predict`` and ``KalmanFilter.update``.
+Each measurement updates with its own rows of H and R (vision at its rate,
+gyro at its own), so multi-rate sensors need no resampling; the reduced
+model's feedthrough D (rotor spin-up seen by the gyro) is removed with the
+input held into the tick.  The update is filterpy's (K = P Hᵀ (H P Hᵀ + R)⁻¹,
+x += K (z − ŷ), Joseph-form P) and so is the prediction (P = F P Fᵀ + Q),
+split in time: the gain needs only the prior covariance, so the covariance
+steps wait for ``catch_up``, which the flight loop runs after the setpoint
+is out (anything that needs P runs it first, so results never depend on
+whether it was called).
+
+Late measurements (``fusion_delay_s`` L > 0), as PX4's EKF2 fuses them
+(``EKF2_EV_DELAY``: a fusion time horizon behind now, and an output
+predictor): the filter runs at the horizon t − L.  A measurement joins the
+tick it was captured in and is fused when the horizon reaches that tick,
+every sensor in capture order — the on-time attitude too, so a fresh gyro
+does not meet a stale position; the estimate the servo uses is the horizon's
+brought to now through the inputs applied since (``x_dev``).  A measurement
+later than L is fused at the horizon, as late as it is, and counted
+(``late``).  With L = 0 every measurement is fused on arrival.
+``tests/test_estimator.py`` checks both against filterpy's own ``predict``
+and ``update``.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import math
 from types import MappingProxyType
 
@@ -27,6 +43,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from quadpilot.gainfile import Gains
+from quadpilot.model.frames import heading_rotation
 
 # The paper's initial estimation error (Section 4): 1 cm, 0.1 m/s, 1 °/s, 1°; also the
 # filter's default initial standard deviation.
@@ -41,15 +58,31 @@ class MeasurementRejected(ValueError):
     """A measurement that is non-finite or names an output the filter does not have."""
 
 
+@dataclasses.dataclass
+class _Tick:
+    """A control tick the fusion horizon has not reached yet."""
+
+    t_s: float
+    u_held: np.ndarray  # the input held into the tick (deviation from trim)
+    measured: list[dict[str, float]]  # the measurement sets captured in it, in arrival order
+    prediction: tuple | None = None  # (F, B, Q, du) of the prediction out of the tick
+
+
 class StateEstimator:
     """Mutable filter state around the immutable gains."""
 
-    def __init__(self, gains: Gains, initial_std: dict[str, float] | None = None):
+    def __init__(
+        self,
+        gains: Gains,
+        initial_std: dict[str, float] | None = None,
+        fusion_delay_s: float = 0.0,
+    ):
         self.gains = gains
         n, m = len(gains.state_names), len(gains.input_names)
         self._trim_x = gains.trim_state
         self._trim_u = gains.trim_u
         self._position_rows = [gains.state_row[n] for n in ("X", "Y", "Z")]
+        self._xy = [gains.state_row["X"], gains.state_row["Y"]]
         self._trim_position = self._trim_x[self._position_rows]
         self._out_row = gains.output_row
         self._out_state = {
@@ -67,54 +100,46 @@ class StateEstimator:
         else:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in gains.state_names])
         self._u_held = np.zeros(m)
-        self._row_cache: dict[tuple[str, ...], tuple] = {}
+        self._rows_of: dict[tuple[str, ...], tuple] = {}
         self._eye = np.eye(n)
-        self._prepared: dict[tuple[str, ...], tuple] = {}  # _prepare's, for the current x⁻, P
-        self._pending = None  # (K, H, R) of an update whose covariance step is due
-        self._covariance_due = False  # a predict whose covariance step is due
-        self._expected: tuple[str, ...] | None = None  # the last update's outputs
+        self._update_due = None  # (K, H, R) of an update whose covariance step is due
+        self._predict_due = None  # (F, Q) of a prediction whose covariance step is due
+        if not (math.isfinite(fusion_delay_s) and fusion_delay_s >= 0):
+            raise ValueError(f"fusion delay {fusion_delay_s!r} s: must be >= 0")
+        self.fusion_delay_s = float(fusion_delay_s)
+        self._ticks: collections.deque[_Tick] = collections.deque()  # not yet fused
+        self._x_now = self.kf.x  # the horizon's estimate brought to now
         self.rejected = 0
+        self.late = 0  # measurements later than the fusion delay
 
     def reset(self, x16: np.ndarray) -> None:
         """Start the estimate at a full 16-state vector (e.g. hover with an offset)."""
         self.kf.x = np.asarray(x16, float)[list(self.gains.state_indices)] - self._trim_x
-        self._prepared.clear()
+        self._x_now = self.kf.x
+        self._ticks.clear()
 
     @property
     def x_dev(self) -> np.ndarray:
-        """Estimated reduced state, deviation from trim."""
-        return self.kf.x
+        """Estimated reduced state now, deviation from trim."""
+        return self.kf.x if self.fusion_delay_s == 0 else self._x_now
 
     @property
     def position_ned_m(self) -> np.ndarray:
-        """Estimated position X Y Z (m, NED), absolute."""
-        return self.kf.x[self._position_rows] + self._trim_position
+        """Estimated position X Y Z (m, NED) now, absolute."""
+        return self.x_dev[self._position_rows] + self._trim_position
 
-    def predict(self, u_abs: np.ndarray) -> None:
-        """x⁻ = Φ x⁺ + Γ (u − u_trim): advance the estimate one tick with the input
-        (interface units) applied over it.  The covariance step waits for ``catch_up``."""
-        du = np.asarray(u_abs, float) - self._trim_u
-        self.kf.x = self.kf.F @ self.kf.x + self.kf.B @ du
-        self._u_held = du
-        self._covariance_due = True
-        self._prepared.clear()
+    # -- a tick: open, update, fuse what is due, predict ----------------------------
 
-    def catch_up(self) -> None:
-        """The covariance work the last update and predict left, off the tick's path:
-        the update's P step, then filterpy's P⁻ = α² Φ P Φᵀ + Q, then the gain and
-        affine form of the update the last tick's measurements make likely next.
-        An update that finds it not done runs it first, so results never depend
-        on whether it was called."""
-        self._finish_update()
-        if self._covariance_due:
-            F = self.kf.F
-            self.kf.P = self.kf._alpha_sq * (F @ self.kf.P @ F.T) + self.kf.Q
-            self._covariance_due = False
-            if self._expected is not None:
-                self._prepare(self._expected)
+    def open_tick(self, t_s: float) -> None:
+        """Start the control tick at time ``t_s`` (s, the clock measurements are stamped
+        in); with a fusion delay, it waits for its measurements."""
+        if self.fusion_delay_s > 0:
+            self._ticks.append(_Tick(t_s, self._u_held.copy(), []))
 
-    def update(self, values: dict[str, float]) -> None:
-        """Fuse measured outputs by name (absolute values, SI units)."""
+    def update(self, values: dict[str, float], time_s: float | None = None) -> None:
+        """Measured outputs by name (absolute values, SI units) captured at ``time_s``
+        (None: now): fused now without a fusion delay, else when the horizon reaches
+        their tick (``fuse_due``)."""
         if not values.keys() <= self._out_row.keys():
             self.rejected += 1
             unknown = sorted(values.keys() - self._out_row.keys())
@@ -122,46 +147,102 @@ class StateEstimator:
         if not all(map(math.isfinite, values.values())):
             self.rejected += 1
             raise MeasurementRejected(f"non-finite measurement: {values}")
-        key = tuple(values)
-        z = np.fromiter(values.values(), float, len(key))
-        self.catch_up()  # a second update in one tick starts from the first's P
-        K, c, y_pred, H, R = self._prepare(key)
-        if "psi" in values:  # heading innovation taken on the circle
-            i = key.index("psi")
-            z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
-        self.kf.x = c + K @ z
-        self._pending = (K, H, R)
-        self._expected = key
-
-    def _prepare(self, names: tuple[str, ...]) -> tuple:
-        """(K, c, ŷ, H, R) for these outputs at the current x⁻ and P, once per tick.
-
-        ŷ = H x⁻ + trim + D u_held is the predicted absolute output, K the
-        Kalman gain, and c = x⁻ − K ŷ, so that x⁺ = x⁻ + K (z − ŷ) = c + K z.
-        """
-        prepared = self._prepared.get(names)
-        if prepared is None:
-            H, D, trim_y, R = self._rows(names)
-            PHT = self.kf.P @ H.T
-            K = PHT @ np.linalg.inv(H @ PHT + R)
-            y_pred = H @ self.kf.x + trim_y + D @ self._u_held
-            prepared = (K, self.kf.x - K @ y_pred, y_pred, H, R)
-            self._prepared[names] = prepared
-        return prepared
-
-    def _finish_update(self) -> None:
-        """The covariance step of the last update: P = (I-KH)P(I-KH)ᵀ + KRKᵀ."""
-        if self._pending is None:
+        if self.fusion_delay_s == 0:
+            self._fuse(values, self._u_held)
             return
-        K, H, R = self._pending
-        I_KH = self._eye - K @ H
-        self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
-        self._pending = None
-        self._prepared.clear()
+        self._tick_of(self._ticks[-1].t_s if time_s is None else time_s).measured.append(
+            dict(values))  # fmt: skip
+
+    def fuse_due(self) -> None:
+        """Fuse the ticks the horizon (the latest tick's time − the fusion delay) has
+        reached, then bring the estimate to now through the inputs applied since."""
+        if self.fusion_delay_s == 0 or not self._ticks:
+            return
+        horizon_s = self._ticks[-1].t_s - self.fusion_delay_s + 0.5 * self.gains.dt_s
+        while self._ticks[0].prediction is not None and self._ticks[0].t_s <= horizon_s:
+            tick = self._ticks.popleft()
+            for values in tick.measured:
+                self._fuse(values, tick.u_held)
+            self._propagate(*tick.prediction)
+        x = self.kf.x
+        for tick in self._ticks:
+            if tick.prediction is not None:
+                F, B, _, du = tick.prediction
+                x = F @ x + B @ du
+        self._x_now = x
+
+    def predict(self, u_abs: np.ndarray, heading_rad: float) -> None:
+        """x⁻ = F x⁺ + B (u − u_trim), the model turned to ``heading_rad``: advance the
+        estimate one tick with the input (interface units) applied over it.  The
+        covariance step waits for ``catch_up``; with a fusion delay only the estimate
+        now moves, the horizon follows in ``fuse_due``."""
+        du = np.asarray(u_abs, float) - self._trim_u
+        F, B, Q = self._turned(heading_rad)
+        if self.fusion_delay_s == 0:
+            self._propagate(F, B, Q, du)
+            return
+        self._ticks[-1].prediction = (F, B, Q, du)
+        self._x_now = F @ self._x_now + B @ du
+        self._u_held = du
+
+    def catch_up(self) -> None:
+        """The covariance steps the last update and prediction left, in that order:
+        P = (I − KH) P (I − KH)ᵀ + K R Kᵀ, then P = F P Fᵀ + Q."""
+        if self._update_due is not None:
+            K, H, R = self._update_due
+            I_KH = self._eye - K @ H
+            self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
+            self._update_due = None
+        if self._predict_due is not None:
+            F, Q = self._predict_due
+            self.kf.P = F @ self.kf.P @ F.T + Q
+            self._predict_due = None
+
+    # -- the parts ----------------------------------------------------------------
+
+    def _fuse(self, values: dict[str, float], u_held: np.ndarray) -> None:
+        """One measurement update of the state; its covariance step is left due."""
+        self.catch_up()  # the gain needs this tick's prior (or the last update's) P
+        names = tuple(values)
+        H, D, trim_y, R = self._rows(names)
+        z = np.fromiter(values.values(), float, len(names))
+        y_pred = H @ self.kf.x + trim_y + D @ u_held
+        if "psi" in values:  # heading innovation taken on the circle
+            i = names.index("psi")
+            z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
+        PHT = self.kf.P @ H.T
+        K = PHT @ np.linalg.inv(H @ PHT + R)
+        self.kf.x = self.kf.x + K @ (z - y_pred)
+        self._update_due = (K, H, R)
+
+    def _propagate(self, F, B, Q, du) -> None:
+        self.catch_up()
+        self.kf.x = F @ self.kf.x + B @ du
+        self.kf.F, self.kf.B, self.kf.Q = F, B, Q
+        if self.fusion_delay_s == 0:
+            self._u_held = du
+        self._predict_due = (F, Q)
+
+    def _turned(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(T Φ Tᵀ, T Γ, T Q_d Tᵀ) at this heading."""
+        T = self._eye.copy()
+        T[np.ix_(self._xy, self._xy)] = heading_rotation(heading_rad)
+        g = self.gains
+        return T @ g.model.Phi @ T.T, T @ g.model.Gamma, T @ g.kalman.Qd @ T.T
+
+    def _tick_of(self, time_s: float) -> _Tick:
+        """The waiting tick a capture time belongs to: the latest one at or before it (half
+        a tick's grace); the oldest, counted late, if the horizon has passed it."""
+        times = [tick.t_s for tick in self._ticks]
+        at = int(np.searchsorted(times, time_s + 0.5 * self.gains.dt_s, side="right")) - 1
+        if at < 0:
+            self.late += 1
+            at = 0
+        return self._ticks[at]
 
     def _rows(self, names: tuple[str, ...]):
         """(H, D, trim outputs, R) for a set of measured outputs, built once per set."""
-        cached = self._row_cache.get(names)
+        cached = self._rows_of.get(names)
         if cached is None:
             rows = [self._out_row[k] for k in names]
             cached = (
@@ -170,5 +251,5 @@ class StateEstimator:
                 np.array([self.gains.trim_x[self._out_state[k]] for k in names]),
                 self.gains.kalman.Rd[np.ix_(rows, rows)],
             )
-            self._row_cache[names] = cached
+            self._rows_of[names] = cached
         return cached
