@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from quadpilot.reference.base import Trajectory, TrajectoryError, clamp_time_s, finite_number
+from quadpilot.reference.heading import HOLD_START, Heading
 
 HEADER = ("t", "x", "y", "z")
 MIN_ROWS = 2
@@ -35,6 +36,7 @@ class FileTrajectory(Trajectory):
     times_s: np.ndarray  # (N,), strictly increasing, >= 0
     positions_ned_m: np.ndarray  # (N, 3)
     source: str = field(default="<array>")
+    heading: Heading = field(default=HOLD_START)
 
     def _segment(self, t_s: float) -> tuple[float, int]:
         """(t, i) with t clamped to >= 0 and i the row the segment at t starts from."""

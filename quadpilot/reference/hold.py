@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from quadpilot.reference.base import Trajectory, clamp_time_s, start_point
+from quadpilot.reference.heading import HOLD_START, Heading
 
 
 @dataclass(frozen=True)
@@ -15,6 +16,7 @@ class HoldTrajectory(Trajectory):
 
     kind = "hold"
     point_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    heading: Heading = field(default=HOLD_START)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point_ned_m", start_point(self.kind, self.point_ned_m))

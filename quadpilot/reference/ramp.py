@@ -8,7 +8,7 @@ track with zero steady error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from quadpilot.reference.base import (
     param,
     start_point,
 )
+from quadpilot.reference.heading import HOLD_START, Heading
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class RampTrajectory(Trajectory):
     delay_s: float = param(
         0.0, name="delay", unit="s", help="hold the start point this long first", check=non_negative
     )
+    heading: Heading = field(default=HOLD_START)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_ned_m", start_point(self.kind, self.start_ned_m))

@@ -18,12 +18,14 @@ from quadpilot.reference.base import (
     start_point,
 )
 from quadpilot.reference.csv_file import HEADER, load_file_trajectory
+from quadpilot.reference.heading import parse_heading
 from quadpilot.reference.hold import HoldTrajectory
 from quadpilot.reference.ramp import RampTrajectory
 from quadpilot.reference.spiral import SpiralTrajectory
 
 KINDS = ("hold", "ramp", "spiral", "file")
 HOLD_AXES = ("x", "y", "z")
+HEADING_PARAMS = ("yaw", "yaw_rate")  # every kind but file takes them
 _PARAMETRIC = {cls.kind: cls for cls in (RampTrajectory, SpiralTrajectory)}
 
 
@@ -39,23 +41,24 @@ def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) 
     if kind == "file":
         return _parse_file(rest)
     params = _split_params(kind, rest)
+    heading = parse_heading(kind, params.pop("yaw", None), params.pop("yaw_rate", None))
     if kind == "hold":
-        _reject_unknown(kind, params, HOLD_AXES)
+        _reject_unknown(kind, params, HOLD_AXES + HEADING_PARAMS)
         point = [
             finite_number(f"{kind}: {axis}", params[axis]) if axis in params else start[i]
             for i, axis in enumerate(HOLD_AXES)
         ]
-        return HoldTrajectory(point_ned_m=tuple(point))
+        return HoldTrajectory(point_ned_m=tuple(point), heading=heading)
     cls = _PARAMETRIC[kind]
     fields = {f.metadata["param"]: f for f in param_fields(cls)}
-    _reject_unknown(kind, params, tuple(fields))
+    _reject_unknown(kind, params, tuple(fields) + HEADING_PARAMS)
     values = {
         fields[name].name: finite_number(f"{kind}: {name}", text)
         if isinstance(fields[name].default, float)
         else text
         for name, text in params.items()
     }
-    return cls(start_ned_m=start, **values)
+    return cls(start_ned_m=start, heading=heading, **values)
 
 
 def _parse_file(rest: str) -> Trajectory:
@@ -119,6 +122,11 @@ TRAJECTORY_HELP = "\n".join(
         "  file:PATH.csv  (or file:path=PATH.csv)",
         f"      CSV with header '{','.join(HEADER)}' (s, m NED), t >= 0 strictly increasing,",
         "      at least 2 rows; linearly interpolated, last point held after the end",
+        "every kind but file also takes a heading (ψ from north, + towards east; a design",
+        "that does not track yaw only holds its start heading):",
+        "      yaw      a fixed heading in deg, or yaw=path to face along the path",
+        "      yaw_rate turn at this rate in deg/s, from the start heading (or from yaw)",
         "examples: spiral   spiral:radius=1,period=20,descent=0.05   ramp:vx=0.1,vy=0,vz=0",
+        "          hold:z=-1,yaw=90   hold:yaw_rate=30   spiral:yaw=path",
     ]
 )

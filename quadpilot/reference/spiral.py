@@ -29,7 +29,7 @@ inside the paper's 0.5 m/s "slowly varying" limit) and the descent rate is
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,6 +43,7 @@ from quadpilot.reference.base import (
     positive,
     start_point,
 )
+from quadpilot.reference.heading import HOLD_START, Heading
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class SpiralTrajectory(Trajectory):
     ramp_s: float = param(
         2.0, name="ramp", unit="s", help="smooth speed ramp-in time", check=non_negative
     )
+    heading: Heading = field(default=HOLD_START)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_ned_m", start_point(self.kind, self.start_ned_m))
