@@ -5,8 +5,14 @@ input limits, gain file), then a header row and one row per tick with the
 time (s since the first tick), the reference, the estimate, the raw
 measurements, the setpoint sent (absolute, interface units; empty if none),
 the integrator states, the failsafe state and the tick's compute time (µs).
-Metrics are the reproduction issue's, over the ticks flown in the
-``tracking`` state, with the measured position (vision) as the flown one.
+
+Metrics are ``quadpilot.metrics``', over the ticks flown in the ``tracking``
+state (and, in a log with a ``phase`` column, on the trajectory).  The
+flown state is the simulator's ground truth where the log has it
+(``truth_X`` … ``truth_R`` columns: the SITL's state on a channel the
+autopilot never reads) and the measurements (``meas_``, vision for the
+position) otherwise; ``metrics_source`` says which.  A log without a
+``ref_psi`` column measures the heading's drift from its first tracked value.
 """
 
 from __future__ import annotations
@@ -19,10 +25,13 @@ import math
 import numpy as np
 
 from quadpilot.errors import UserError
-from quadpilot.metrics import TrackingMetrics, vehicle_metrics
+from quadpilot.metrics import DEFAULT_SETTLE_S, TrackingMetrics, vehicle_metrics
 
 TRACKING = "tracking"
+TRAJECTORY = "trajectory"  # the flight plan's phase on the trajectory
 MEASURED = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
+TRUTH, VISION = "truth", "vision"  # what the flown state of the metrics is
+TEXT_COLUMNS = ("state", "phase")
 
 
 class FlightLogError(UserError, ValueError):
@@ -46,35 +55,48 @@ class FlightData:
     meta: dict
     columns: dict[str, np.ndarray]  # numeric columns (NaN where empty)
     state: np.ndarray  # (N,) str
+    phase: np.ndarray | None = None  # (N,) str, in a log that has the column
 
     @classmethod
     def from_rows(cls, meta: dict, names: list[str], rows: list[list]) -> FlightData:
-        cols = {}
+        cols, text = {}, {}
         for j, name in enumerate(names):
-            if name == "state":
-                continue
-            cols[name] = np.array([_number(r[j]) for r in rows], float)
-        state = np.array([r[names.index("state")] for r in rows], dtype=str)
-        return cls(meta, cols, state)
+            if name in TEXT_COLUMNS:
+                text[name] = np.array([r[j] for r in rows], dtype=str)
+            else:
+                cols[name] = np.array([_number(r[j]) for r in rows], float)
+        return cls(meta, cols, text["state"], text.get("phase"))
 
     def series(self, prefix: str, names) -> np.ndarray:
         return np.column_stack([self.columns[f"{prefix}{n}"] for n in names])
 
-    def metrics(self, settle_s: float | None = None) -> TrackingMetrics:
-        """Metrics over the ticks flown in the tracking state (see ``vehicle_metrics``)."""
+    @property
+    def metrics_source(self) -> str:
+        """TRUTH if the log has the simulator's state for every measured name, else VISION."""
+        return TRUTH if all(f"truth_{n}" in self.columns for n in MEASURED) else VISION
+
+    def metrics(self, settle_s: float = DEFAULT_SETTLE_S) -> TrackingMetrics:
+        """Metrics over the tracked ticks, from ``metrics_source`` (module docstring)."""
         keep = self.state == TRACKING
+        if self.phase is not None:
+            keep &= self.phase == TRAJECTORY
         if not keep.any():
             raise FlightLogError("no ticks in the tracking state: nothing to measure")
-        c = {k: v[keep] for k, v in self.columns.items()}
-        u = np.column_stack([c[f"sp_{n}"] for n in self.meta["input_names"]])
+        flown = "truth_" if self.metrics_source == TRUTH else "meas_"
+        t = self.columns["t_s"][keep]
+        psi = self.columns[f"{flown}psi"][keep]
+        psi_ref = self.columns["ref_psi"][keep] if "ref_psi" in self.columns else psi[0]
+        u = self.series("sp_", self.meta["input_names"])[keep]
         return vehicle_metrics(
-            c["t_s"],
-            np.column_stack([c["meas_X"], c["meas_Y"], c["meas_Z"]]),
-            np.column_stack([c["ref_X"], c["ref_Y"], c["ref_Z"]]),
-            phi_rad=c["meas_phi"],
-            theta_rad=c["meas_theta"],
-            vel_frd_m_s=np.column_stack([c["meas_u"], c["meas_v"], c["meas_w"]]),
-            rate_frd_rad_s=np.column_stack([c["meas_P"], c["meas_Q"], c["meas_R"]]),
+            t,
+            self.series(flown, "XYZ")[keep],
+            self.series("ref_", "XYZ")[keep],
+            phi_rad=self.columns[f"{flown}phi"][keep],
+            theta_rad=self.columns[f"{flown}theta"][keep],
+            psi_rad=psi,
+            psi_ref_rad=psi_ref,
+            vel_frd_m_s=self.series(flown, "uvw")[keep],
+            rate_frd_rad_s=self.series(flown, "PQR")[keep],
             input_dev=u - np.array(self.meta["trim_u"], float),
             input_limits=self.meta["input_limits"],
             settle_s=settle_s,

@@ -49,6 +49,7 @@ BLOCK_TICKS = 250  # echo and loop take turns in blocks of this many ticks
 SWITCH_TICKS = 10  # first ticks of a block, the hand-over, not counted
 SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET = 82, 139
 START_Z_M = -3.0
+HEADING_RAD = 0.5  # compute bench: the servo and filter turn by it like any heading
 WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion waits
 
 
@@ -78,8 +79,8 @@ def bench_compute(threads: int | None, ticks: int) -> dict:
         # one stacked update, as FlightLoop._batches makes when vision,
         # velocity and attitude arrive in the same tick
         est.update(dict(zip(("X", "Y", "Z", "u", "v", "w", "P", "Q", "R"), z)))
-        u = servo.command(est.x_dev, ref)
-        est.predict(u)
+        u = servo.command(est.x_dev, ref, HEADING_RAD)
+        est.predict(u, HEADING_RAD)
         est.catch_up()
         times.append(time.perf_counter() - t0)
     us = np.array(times[WARMUP_TICKS:]) * 1e6

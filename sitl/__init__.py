@@ -22,6 +22,8 @@ Out, in simulated time (rates are parameters, SET_MESSAGE_INTERVAL changes them)
   NED, q w-first, velocity body FRD, rates), LOCAL_POSITION_NED 10 Hz (NED
   position and velocity; only while the personality's flight controller has
   a position estimate), HIGHRES_IMU 50 Hz (specific force FRD m/s², gyro).
+  DEBUG_FLOAT_ARRAY "TRUTH" at the ATTITUDE rate, just before it: the model's
+  true X Y Z u v w φ θ ψ P Q R, for metrics only (sitl/truth.py).
   Timestamps (time_boot_ms, usec, time_usec) are simulated time since start.
   Vision messages may be delayed (VIS_LATENCY_MS) and dropped (VIS_DROP_PCT);
   all sensor values may carry Gaussian noise (NOISE_*; ``--noise paper``).

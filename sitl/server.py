@@ -47,6 +47,7 @@ from sitl.sensors import Sensors
 from sitl.setpoints import BadSetpoint, from_actuator_control_target, from_attitude_target
 from sitl.telemetry import SENSOR_STREAMS
 from sitl.transport import UdpTransport
+from sitl.truth import truth_message
 from sitl.vehicle import Refused, Vehicle
 from sitl.wire import mavlink
 
@@ -244,6 +245,8 @@ class SitlServer:
         if summary:
             self._statustext("warning", summary)
         tick = False
+        if self._due_step["ATTITUDE"] <= self.step:  # ground truth of the tick, before it
+            self.transport.send(truth_message(self.t_s, self.vehicle))
         for name, stream in SENSOR_STREAMS.items():
             if not self._take_due(name):
                 continue

@@ -17,7 +17,9 @@ STEADY_MAX_ERROR_M = 0.01
 PNG_MAGIC = b"\x89PNG"
 METRIC_KEYS = {"transient_s", "steady_max_error_m", "steady_rms_error_m", "max_tilt_deg",
                "max_speed_m_s", "max_rate_deg_s", "max_input", "saturated_fraction",
-               "steady_max_tilt_deg", "steady_max_speed_m_s"}  # fmt: skip
+               "steady_max_tilt_deg", "steady_max_speed_m_s", "steady_window_s",
+               "steady_samples", "max_yaw_error_deg", "input_saturated_fraction",
+               "rotor_clipped_fraction"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from quadpilot.metrics import (
+    DEFAULT_SETTLE_S,
     TRANSIENT_THRESHOLD_M,
     MetricsError,
     TrackingMetrics,
@@ -16,6 +17,7 @@ from quadpilot.metrics import (
     tilt_from_euler_rad,
     tracking_metrics,
     transient_time_s,
+    vehicle_metrics,
 )
 
 EXACT_TOL = 1e-12  # sums of a few exactly representable terms
@@ -34,6 +36,13 @@ ISSUE_KEYS = {
     "saturated_fraction",
 }
 STEADY_LIMIT_KEYS = {"steady_max_tilt_deg", "steady_max_speed_m_s"}
+HONEST_KEYS = {  # issue 14, item 5
+    "steady_window_s",
+    "steady_samples",
+    "max_yaw_error_deg",
+    "input_saturated_fraction",
+    "rotor_clipped_fraction",
+}
 
 
 def run_with_error(error_m: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -58,9 +67,13 @@ def test_exponential_decay_transient_is_where_it_crosses_one_centimetre(t0_s, e0
     metrics = tracking_metrics(t, p, p_ref)
     expected_s = tau_s * math.log(e0_m / TRANSIENT_THRESHOLD_M)
     assert metrics.transient_s == pytest.approx(expected_s, abs=TRANSIENT_TOL_S)
-    # the steady window starts right after the crossing: its largest error is just below 1 cm
-    assert metrics.steady_max_error_m < TRANSIENT_THRESHOLD_M
-    assert metrics.steady_max_error_m == pytest.approx(TRANSIENT_THRESHOLD_M, rel=1e-3 / tau_s)
+    # the steady window starts a fixed 5 s in, not at the crossing: its largest error is
+    # the error there, not "just below 1 cm" by construction
+    assert metrics.steady_window_s == DEFAULT_SETTLE_S
+    assert metrics.steady_max_error_m == pytest.approx(
+        e0_m * math.exp(-DEFAULT_SETTLE_S / tau_s), rel=1e-9
+    )
+    assert metrics.steady_samples == np.count_nonzero(t - t0_s >= DEFAULT_SETTLE_S)
 
 
 def test_threshold_is_a_parameter():
@@ -70,14 +83,17 @@ def test_threshold_is_a_parameter():
     assert metrics.transient_s == pytest.approx(math.log(2.0), abs=TRANSIENT_TOL_S)
 
 
-def test_error_that_never_gets_below_one_centimetre_has_no_transient_and_no_steady_part():
+def test_error_that_never_gets_below_one_centimetre_has_no_transient_but_a_steady_window():
     t = np.arange(0.0, 10.0, 0.01)
-    p, p_ref = run_with_error(0.13 + 0.01 * np.sin(t))
+    error = 0.13 + 0.01 * np.sin(t)
+    p, p_ref = run_with_error(error)
     metrics = tracking_metrics(t, p, p_ref, speed_m_s=np.ones(len(t)))
     assert metrics.transient_s is None
-    assert metrics.steady_max_error_m is None
-    assert metrics.steady_rms_error_m is None
-    assert metrics.steady_max_speed_m_s is None
+    steady = error[t >= DEFAULT_SETTLE_S]
+    assert metrics.steady_samples == len(steady) == 500
+    assert metrics.steady_max_error_m == pytest.approx(steady.max(), abs=EXACT_TOL)
+    assert metrics.steady_rms_error_m == pytest.approx(np.sqrt(np.mean(steady**2)), rel=1e-12)
+    assert metrics.steady_max_speed_m_s == 1.0
     assert metrics.max_speed_m_s == 1.0
 
 
@@ -88,13 +104,14 @@ def test_error_above_the_threshold_at_the_last_sample_has_no_transient():
     assert transient_time_s(t, error) is None
 
 
-def test_error_always_below_gives_zero_transient_and_the_whole_run_as_steady():
+def test_error_always_below_gives_zero_transient_and_settle_zero_the_whole_run():
     t = np.arange(0.0, 1.0, 0.01)
     error = np.full(len(t), 0.004)
     error[0] = 0.009
-    metrics = tracking_metrics(t, *run_with_error(error))
+    metrics = tracking_metrics(t, *run_with_error(error), settle_s=0.0)
     assert metrics.transient_s == 0.0
     assert metrics.steady_max_error_m == pytest.approx(0.009, abs=EXACT_TOL)
+    assert metrics.steady_samples == len(t)
 
 
 def test_transient_is_the_last_crossing_not_the_first():
@@ -112,7 +129,7 @@ def test_steady_rms_and_max_of_a_known_sine():
     amplitude_m, period_s, samples_per_period = 0.008, 2.0, 40
     t = np.arange(5 * samples_per_period) * (period_s / samples_per_period)
     p, p_ref = run_with_error(amplitude_m * np.sin(2 * np.pi * t / period_s), axis=1)
-    metrics = tracking_metrics(t, p, p_ref)
+    metrics = tracking_metrics(t, p, p_ref, settle_s=0.0)
     assert metrics.transient_s == 0.0
     assert metrics.steady_rms_error_m == pytest.approx(amplitude_m / math.sqrt(2), abs=RMS_TOL_M)
     assert metrics.steady_max_error_m == pytest.approx(amplitude_m, abs=EXACT_TOL)
@@ -136,6 +153,42 @@ def test_settle_time_after_the_end_leaves_no_steady_part():
     t = np.arange(0.0, 1.0, 0.01)
     metrics = tracking_metrics(t, *run_with_error(np.zeros(len(t))), settle_s=2.0)
     assert metrics.steady_max_error_m is None and metrics.steady_rms_error_m is None
+    assert (metrics.steady_window_s, metrics.steady_samples) == (2.0, 0)
+
+
+def test_the_window_starts_at_the_settle_time_however_the_error_moves():
+    """Noise crossing 1 cm late in the run does not shrink the window to a few samples."""
+    t = np.arange(0.0, 20.0, 0.01)
+    rng = np.random.default_rng(SEED)
+    error = np.abs(rng.normal(0.0, 0.006, len(t)))  # crosses 1 cm now and then
+    error[-3] = 0.012  # the last crossing, three samples before the end
+    metrics = tracking_metrics(t, *run_with_error(error))
+    assert metrics.transient_s is not None and metrics.transient_s > 19.9
+    assert metrics.steady_samples == 1500  # 5 s to 20 s, not the last two samples
+    assert metrics.steady_max_error_m == pytest.approx(error[500:].max(), abs=EXACT_TOL)
+
+
+def test_yaw_error_is_taken_on_the_circle_over_the_whole_run():
+    t = np.arange(0.0, 1.0, 0.01)
+    yaw_error = np.full(len(t), math.radians(1.0))
+    yaw_error[10] = math.radians(359.0) - 4 * math.pi  # 1° the other way, two turns off
+    yaw_error[20] = math.radians(-190.0)  # 170° the short way
+    metrics = tracking_metrics(t, *run_with_error(np.zeros(len(t))), yaw_error_rad=yaw_error)
+    assert metrics.max_yaw_error_deg == pytest.approx(170.0, abs=1e-9)
+
+
+def test_vehicle_metrics_measure_the_heading_against_its_reference():
+    n = 100
+    psi = np.linspace(0.0, math.radians(30.0), n)
+    metrics = vehicle_metrics(
+        np.arange(n) * 0.01, np.zeros((n, 3)), np.zeros((n, 3)), phi_rad=np.zeros(n),
+        theta_rad=np.zeros(n), psi_rad=psi, psi_ref_rad=math.radians(10.0),
+        vel_frd_m_s=np.zeros((n, 3)), rate_frd_rad_s=np.zeros((n, 3)),
+        input_dev=np.zeros((n, 4)), input_limits=np.ones(4),
+        rotor_clipped=np.arange(n) % 4 == 0,
+    )  # fmt: skip
+    assert metrics.max_yaw_error_deg == pytest.approx(20.0, abs=1e-9)
+    assert metrics.rotor_clipped_fraction == 0.25
 
 
 def test_limits_over_the_whole_run_and_after_the_transient():
@@ -177,6 +230,7 @@ def test_saturated_fraction_counts_samples_with_any_input_at_or_beyond_its_limit
         input_max=upper,
     )
     assert metrics.saturated_fraction == expected
+    assert metrics.input_saturated_fraction == (0.0, 0.0, 137 / n, 50 / n)
     assert metrics.max_input == tuple(np.max(np.abs(inputs), axis=0))
 
 
@@ -201,6 +255,8 @@ def test_missing_optional_inputs_give_none():
     assert metrics.max_tilt_deg is None and metrics.steady_max_tilt_deg is None
     assert metrics.max_speed_m_s is None and metrics.max_rate_deg_s is None
     assert metrics.saturated_fraction is None  # inputs without limits
+    assert metrics.input_saturated_fraction is None
+    assert metrics.max_yaw_error_deg is None and metrics.rotor_clipped_fraction is None
     assert metrics.max_input == (1.0, 1.0, 1.0, 1.0)
 
 
@@ -218,7 +274,7 @@ def test_to_dict_is_json_ready_unrounded_and_has_the_issue_keys():
     p, p_ref = run_with_error(0.1 * np.exp(-t) + 0.0001)
     metrics = tracking_metrics(t, p, p_ref, inputs=np.zeros((len(t), 4)))
     as_dict = metrics.to_dict()
-    assert set(as_dict) == ISSUE_KEYS | STEADY_LIMIT_KEYS
+    assert set(as_dict) == ISSUE_KEYS | STEADY_LIMIT_KEYS | HONEST_KEYS
     assert {f.name for f in dataclasses.fields(TrackingMetrics)} == set(as_dict)
     decoded = json.loads(json.dumps(as_dict))
     assert decoded["max_tilt_deg"] is None
@@ -231,13 +287,15 @@ def test_table_shows_every_metric_every_run_and_millimetre_differences():
     t = np.arange(0.0, 10.0, 0.01)
     good = tracking_metrics(t, *run_with_error(np.full(len(t), 0.0083)))
     worse = tracking_metrics(t, *run_with_error(np.full(len(t), 0.0093)))
-    never = tracking_metrics(t, *run_with_error(np.full(len(t), 0.13)))
+    never = tracking_metrics(t, *run_with_error(np.full(len(t), 0.13)), settle_s=20.0)
     table = format_table({"2int": good, "2int-noise": worse, "0int": never})
     lines = table.splitlines()
     assert lines[0].split() == ["metric", "2int", "2int-noise", "0int"]
     assert len(lines) == 2 + len(dataclasses.fields(TrackingMetrics))
     row = next(line.split() for line in lines if line.startswith("steady_max_error_m"))
-    assert row == ["steady_max_error_m", "0.0083", "0.0093", "-"]
+    assert row == ["steady_max_error_m", "0.0083", "0.0093", "-"]  # "-": an empty window
+    row = next(line.split() for line in lines if line.startswith("steady_samples"))
+    assert row == ["steady_samples", "500", "500", "0"]
 
 
 @pytest.mark.parametrize(
@@ -259,6 +317,9 @@ def test_table_shows_every_metric_every_run_and_millimetre_differences():
         (dict(inputs=np.zeros((5, 4)), input_min=[1] * 4, input_max=[1] * 4), "below"),
         (dict(inputs=np.zeros((5, 4)), input_min=[-1] * 3, input_max=[1] * 3), "input_min"),
         (dict(settle_s=-1.0), "settle_s"),
+        (dict(settle_s=math.nan), "settle_s"),
+        (dict(yaw_error_rad=np.zeros(4)), "yaw_error_rad"),
+        (dict(rotor_clipped=np.zeros(4)), "rotor_clipped"),
         (dict(threshold_m=0.0), "threshold_m"),
     ],
 )

@@ -1,14 +1,22 @@
-"""One control step for every loop: estimator, servo law and supervisor, no I/O.
+"""One control step for every loop: estimator, reference, servo law and supervisor, no I/O.
 
 ``Autopilot.step(t_s, measurements, vehicle)`` is the tick, as Crazyflie's
 stabilizer step cuts it, in this fixed order:
 
 1. update    — the tick's measurements, stacked into as few filter updates
-               as possible, each with its own rows of H and R;
+               as possible, each with its own rows of H and R, each fused at
+               its capture time when there is a ``fusion_delay_s`` (the
+               filter then runs that far behind and the estimate is brought
+               to now: ``estimate.kalman``);
 2. supervise — THE failsafe decision (``supervisor.supervise``), applied here;
-3. command   — the servo law on the estimate (tracking), a level hold, a
-               keep-alive while the vehicle lands, or nothing;
-4. predict   — the estimate advanced one tick with the input just decided.
+               then the plan's own end: touchdown after our descent;
+3. command   — the flight plan's target (take-off, trajectory, landing:
+               ``reference.plan``), shaped into a move the design can follow
+               (``reference.shaping``), and the servo law on the estimate in
+               the heading frame (tracking); a level hold; a keep-alive while
+               the vehicle lands; or nothing;
+4. predict   — the estimate advanced one tick with the input just decided,
+               the model turned to the heading.
 
 It returns a ``Decision``: what to send, what to ask of the vehicle (land,
 stop) and why.  The in-process simulation (``quadpilot.closedloop``), the
@@ -17,11 +25,15 @@ loop around it does the I/O and carries out the requests.  The filter's
 covariance work waits for ``finish_tick``, which the flight loop calls after
 the setpoint is out (a step that finds it undone runs it first).
 
+The heading the servo and the filter turn by is the estimated ψ for a design
+that estimates it, else the latest measured ψ (ATTITUDE always carries it).
+
 The estimate starts at the first step that has both a vision position and a
 velocity: at those measurements plus ``initial_offset``, or at an explicit
 ``initial_estimate`` (the simulation's truth plus the paper's error).  The
-trajectory, given as a spec string, is anchored at that first position; the
-tracked states beyond position (heading) hold their initial estimate.
+trajectory, given as a spec string, is anchored at that first position — or,
+for a flight from the ground (``takeoff``), ``takeoff.altitude_m`` above it,
+where the take-off ends.  Measurement times are in the step's clock.
 """
 
 from __future__ import annotations
@@ -49,11 +61,14 @@ from quadpilot.gainfile import Gains
 from quadpilot.measurement import POSITION, VELOCITY, Measurement
 from quadpilot.model import state as S
 from quadpilot.reference.base import Trajectory
+from quadpilot.reference.plan import DEFAULT_TAKEOFF, FlightPlan, Phase, Takeoff
+from quadpilot.reference.shaping import ReferenceLimits, ReferenceShaper, limits_for
 from quadpilot.reference.spec import parse_trajectory
 
 log = logging.getLogger("quadpilot.autopilot")
 
-_LEVEL_STATES = ("P", "Q", "R", "phi", "theta", "psi")  # the level hold's feedback
+_LEVEL_STATES = ("P", "Q", "R", "phi", "theta")  # the level hold's feedback (heading free)
+TOUCHDOWN_HEIGHT_M = 0.05  # the estimate this close to the ground after our descent: down
 
 
 class Request(enum.StrEnum):
@@ -83,15 +98,19 @@ class Decision:
     u: np.ndarray | None  # the input to send (interface units, absolute); None: send nothing
     request: Request | None  # set on the step that entered LANDING or ATTITUDE_LOST
     transition: Transition | None  # the state change this step made, with its reason
-    reference: np.ndarray  # tracked reference (absolute), e.g. X Y Z [psi]
+    reference: np.ndarray  # the plan's target in tracked order (absolute), e.g. X Y Z [psi]
+    shaped: np.ndarray  # what the servo followed: the shaped reference, same order
+    yaw_reference_rad: float  # the plan's heading (held, for a design that does not track it)
+    phase: Phase | None  # of the flight plan (None before the estimate starts)
     estimate: np.ndarray  # the reduced state after the update (absolute)
-    e_i: np.ndarray  # the servo's integrators after this step
+    e_i: np.ndarray  # the servo's integrators after this step (earth axes)
     e_ii: np.ndarray
     saturated: bool  # an input was clipped at its limit
+    clipped: np.ndarray  # (m,) which inputs were clipped
 
 
 class Autopilot:
-    """Runtime state of one flight: estimator, servo, supervisor state, reference."""
+    """Runtime state of one flight: estimator, servo, plan, shaper, supervisor state."""
 
     def __init__(
         self,
@@ -102,17 +121,28 @@ class Autopilot:
         initial_std: Mapping[str, float] = PAPER_INITIAL_ERROR,
         initial_offset: Mapping[str, float] | None = None,
         initial_estimate: np.ndarray | None = None,
+        reference_limits: ReferenceLimits | None = None,
+        takeoff: Takeoff | None = None,
+        fusion_delay_s: float = 0.0,
     ):
+        """``reference_limits`` None: ``limits_for(gains)``; ``takeoff`` None: the vehicle
+        starts in the air; ``fusion_delay_s`` > 0 fuses every measurement at its capture
+        time, that far behind now (the vision latency; 0: on arrival)."""
         self.gains, self.limits = gains, limits
         self._trajectory_spec = trajectory
-        self.trajectory = trajectory if isinstance(trajectory, Trajectory) else None
-        self.estimator = StateEstimator(gains, initial_std=dict(initial_std))
+        self.takeoff = takeoff
+        self.estimator = StateEstimator(gains, initial_std=dict(initial_std),
+                                        fusion_delay_s=fusion_delay_s)  # fmt: skip
         self.servo = ServoLaw(gains)
+        self.reference_limits = reference_limits or limits_for(gains)
+        self.shaper: ReferenceShaper | None = None
+        self.plan: FlightPlan | None = None
         self._initial_offset = dict(initial_offset or {})
         self._initial_estimate = initial_estimate
         self.state = FlightState.STARTING
         self.transitions: list[Transition] = []
         self.filter_rejected = 0
+        self.touched_down = False  # our descent reached the ground
         self.t0_s: float | None = None  # the step time at which the estimate started
         self.start_ned_m: np.ndarray | None = None  # the first vision position
         self._t_s = 0.0
@@ -121,13 +151,26 @@ class Autopilot:
         self._latest: dict[str, float] = {}  # the latest value of each measured name
         self._kinds_seen: set[str] = set()
         self._outputs = frozenset(gains.output_names)
-        self._reference = np.zeros(len(gains.tracked_names))
+        self._tracked_psi = "psi" in gains.tracked_names
+        self._psi_row = gains.state_row.get("psi")
         self._level_rows = [gains.state_row[n] for n in _LEVEL_STATES if n in gains.state_row]
+        self._reference_t_s: float | None = None  # the tick the cached reference is for
+        self._reference = self._shaped = np.zeros(len(gains.tracked_names))
+        self._yaw_target_rad = 0.0
+        self._phase: Phase | None = None
 
     @property
     def t_s(self) -> float:
         """Flight time of the latest step (s since the estimate started)."""
         return self._t_s
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The trajectory flown (None until the estimate starts, for a spec string)."""
+        if self.plan is not None:
+            return self.plan.trajectory
+        spec = self._trajectory_spec
+        return spec if isinstance(spec, Trajectory) else None
 
     def flight_time_s(self, step_time_s: float) -> float:
         """A step time (e.g. the vehicle's clock) as flight time; 0 before the start."""
@@ -149,10 +192,14 @@ class Autopilot:
             self._kinds_seen.add(m.kind)
         if self.state == FlightState.STARTING:
             self._start(t_s)
+        new_tick = self._reference_t_s is None or self.flight_time_s(t_s) > self._reference_t_s
         self._t_s = self.flight_time_s(t_s)
         # 1. update
         if self.state in FLYING:
+            if new_tick:
+                self.estimator.open_tick(self._t_s)
             self._update(measurements)
+            self.estimator.fuse_due()
         # 2. supervise
         health = Health(
             t_s=self._t_s, in_state_s=self._t_s - self._since_s,
@@ -162,25 +209,48 @@ class Autopilot:
         verdict = supervise(self.state, health, self.limits)
         if verdict is not None:
             self._enter(*verdict)
+        elif self._touched_down():
+            self.touched_down = True
+            self._enter(FlightState.LANDING, "touched down after the descent: the vehicle's "
+                        "land mode disarms it")  # fmt: skip
         # 3. command
-        reference = self._reference_at(self._t_s)
-        u = self._command(reference)
+        if self.plan is not None and new_tick:
+            self._advance_reference()
+        heading_rad = self._heading_rad()
+        u = self._command(heading_rad)
         estimate = self.estimator.x_dev + self.gains.trim_state
         # 4. predict
         if u is not None:
-            self.estimator.predict(u)
+            self.estimator.predict(u, heading_rad)
         transition = self.transitions[-1] if len(self.transitions) > before else None
+        tracking = self.state == FlightState.TRACKING
         return Decision(
             t_s=self._t_s, state=self.state, u=u,
             request=_REQUESTS.get(self.state) if transition else None,
-            transition=transition, reference=reference, estimate=estimate,
+            transition=transition, reference=self._reference.copy(),
+            shaped=self._shaped.copy(), yaw_reference_rad=self._yaw_target_rad,
+            phase=self._phase, estimate=estimate,
             e_i=self.servo.e_i.copy(), e_ii=self.servo.e_ii.copy(),
-            saturated=self.servo.saturated if self.state == FlightState.TRACKING else False,
+            saturated=self.servo.saturated if tracking else False,
+            clipped=self.servo.clipped.copy() if tracking else np.zeros(len(self.servo.limits),
+                                                                         bool),
         )  # fmt: skip
 
     def finish_tick(self) -> None:
         """The step's deferred work (the filter's covariance steps), once the setpoint is out."""
         self.estimator.catch_up()
+
+    def land(self, reason: str) -> Transition | None:
+        """End the flight by landing.  From the ground, our own descent at the bounded rate
+        (``Takeoff.descent_rate_m_s``) starts and None is returned: the step enters
+        LANDING and requests the vehicle's land mode at touchdown.  Otherwise (started in
+        the air, or not tracking) as ``end``: the vehicle's land mode at once."""
+        if self.state == FlightState.TRACKING and self.plan is not None and self.plan.can_land:
+            self.plan.land(self._t_s)
+            log.info("t=%.2f s: %s: descending at %.2f m/s", self._t_s, reason,
+                     self.plan.takeoff.descent_rate_m_s)  # fmt: skip
+            return None
+        return self.end(reason)
 
     def end(self, reason: str) -> Transition | None:
         """End the flight: land if the vehicle may be flying (the caller asks it to)."""
@@ -206,15 +276,24 @@ class Autopilot:
             for name, offset in self._initial_offset.items():
                 x16[S.STATE_NAMES.index(name)] += offset
         self.estimator.reset(x16)
-        if self.trajectory is None:
-            self.trajectory = parse_trajectory(self._trajectory_spec, start_ned_m=self.start_ned_m)
-        self._reference[3:] = [x16[S.STATE_NAMES.index(n)] for n in self.gains.tracked_names[3:]]
+        start_yaw_rad = float(x16[S.PSI]) if self._psi_row is not None else self._latest.get(
+            "psi", 0.0)  # fmt: skip
+        trajectory = self._trajectory_spec
+        if not isinstance(trajectory, Trajectory):
+            anchor = self.start_ned_m.copy()
+            if self.takeoff is not None:
+                anchor[2] -= self.takeoff.altitude_m
+            trajectory = parse_trajectory(trajectory, start_ned_m=anchor)
+        ground = self.start_ned_m if self.takeoff is not None else None
+        self.plan = FlightPlan(trajectory, start_yaw_rad, ground, self.takeoff or DEFAULT_TAKEOFF)
+        self.shaper = ReferenceShaper(self.reference_limits, self.gains.dt_s, self.start_ned_m,
+                                      start_yaw_rad)  # fmt: skip
         self._enter(FlightState.TRACKING, "estimate started at the first measurements", at_s=0.0)
 
     def _update(self, measurements: list[Measurement]) -> None:
-        for values, kinds in self._batches(measurements):
+        for values, kinds, time_s in self._batches(measurements):
             try:
-                self.estimator.update(values)
+                self.estimator.update(values, self.flight_time_s(time_s))
             except MeasurementRejected as exc:
                 self.filter_rejected += 1
                 log.warning("filter rejected: %s", exc)
@@ -222,20 +301,24 @@ class Autopilot:
             if POSITION in kinds:
                 self._last_vision_s = self._t_s
 
-    def _batches(self, measurements: list[Measurement]) -> list[tuple[dict[str, float], set]]:
-        """The measurements as few updates as possible: one per run of distinct outputs.
+    def _batches(self, measurements: list[Measurement]) -> list[tuple[dict, set, float]]:
+        """The measurements as few updates as possible: one per run of distinct outputs
+        captured in the same tick.
 
         With independent sensor noise (diagonal R) one stacked update equals
         the sequential ones, and costs a third of them; a repeated output
-        (two vision messages in one tick) starts a new update so none is lost.
+        (two vision messages in one tick) or another capture tick starts a new
+        update so none is lost and each is fused at its own time.
         """
-        batches: list[tuple[dict[str, float], set]] = []
+        half_tick_s = 0.5 * self.gains.dt_s
+        batches: list[tuple[dict, set, float]] = []  # (values, kinds, capture time)
         for m in measurements:
             values = {k: v for k, v in m.values.items() if k in self._outputs}
             if not values:
                 continue
-            if not batches or batches[-1][0].keys() & values.keys():
-                batches.append(({}, set()))
+            if (not batches or batches[-1][0].keys() & values.keys()
+                    or abs(m.time_s - batches[-1][2]) > half_tick_s):  # fmt: skip
+                batches.append(({}, set(), m.time_s))
             batches[-1][0].update(values)
             batches[-1][1].add(m.kind)
         return batches
@@ -247,15 +330,37 @@ class Autopilot:
         offsets = [abs(v) for v in (self.estimator.position_ned_m - self.start_ned_m).tolist()]
         return math.nan if any(v != v for v in offsets) else max(offsets)
 
-    def _reference_at(self, t_s: float) -> np.ndarray:
-        ref = self._reference.copy()
-        if self.trajectory is not None:
-            ref[:3] = self.trajectory.position_ned_m(t_s)
-        return ref
+    def _touched_down(self) -> bool:
+        """Our descent has reached the ground (the estimate within TOUCHDOWN_HEIGHT_M)."""
+        plan = self.plan
+        if self.state != FlightState.TRACKING or plan is None or plan.landing_end_s is None:
+            return False
+        height_m = plan.ground_ned_m[2] - self.estimator.position_ned_m[2]
+        return self._t_s >= plan.landing_end_s and height_m <= TOUCHDOWN_HEIGHT_M
 
-    def _command(self, reference: np.ndarray) -> np.ndarray | None:
+    def _advance_reference(self) -> None:
+        """This tick's target from the plan and its shaped version, in tracked order."""
+        target = self.plan.target(self._t_s)
+        shaped_ned_m, shaped_yaw_rad = self.shaper.shape(
+            target.position_ned_m, target.velocity_ned_m_s, target.acceleration_ned_m_s2,
+            target.yaw_rad, target.yaw_rate_rad_s,
+        )  # fmt: skip
+        self._reference_t_s, self._phase = self._t_s, target.phase
+        self._yaw_target_rad = target.yaw_rad
+        if self._tracked_psi:
+            self._reference = np.append(target.position_ned_m, target.yaw_rad)
+            self._shaped = np.append(shaped_ned_m, shaped_yaw_rad)
+        else:
+            self._reference, self._shaped = target.position_ned_m, shaped_ned_m
+
+    def _heading_rad(self) -> float:
+        if self._psi_row is not None:
+            return float(self.estimator.x_dev[self._psi_row] + self.gains.trim_of("psi"))
+        return self._latest.get("psi", 0.0)
+
+    def _command(self, heading_rad: float) -> np.ndarray | None:
         if self.state == FlightState.TRACKING:
-            return self.servo.command(self.estimator.x_dev, reference)
+            return self.servo.command(self.estimator.x_dev, self._shaped, heading_rad)
         if self.state == FlightState.VISION_HOLD:
             return self._level_hold()
         if self.state == FlightState.LANDING:  # answer the tick; the vehicle ignores it outside

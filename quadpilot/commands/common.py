@@ -77,10 +77,48 @@ def add_noise_arguments(p: argparse.ArgumentParser, where: str) -> None:
 
 
 def add_settle_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--settle", type=non_negative, default=None, metavar="S",
-                   help="start the steady window S seconds in, instead of after the "
-                        "transient (use with --noise, where the error may never stay "
-                        "below 1 cm)")  # fmt: skip
+    from quadpilot.metrics import DEFAULT_SETTLE_S
+
+    p.add_argument("--settle", type=non_negative, default=DEFAULT_SETTLE_S, metavar="S",
+                   help="the steady window starts S seconds after the trajectory does "
+                        f"(default: {DEFAULT_SETTLE_S:g}); its length is reported as "
+                        "steady_samples")  # fmt: skip
+
+
+def degrees(text: str) -> float:
+    """An angle in degrees (finite) as radians."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, got {text!r}")
+    return math.radians(value)
+
+
+def tilt_degrees(text: str) -> float:
+    value = degrees(text)
+    if not 0 < value < math.pi / 2:
+        raise argparse.ArgumentTypeError(f"must be in (0, 90) degrees, got {text!r}")
+    return value
+
+
+def add_reference_arguments(p: argparse.ArgumentParser) -> None:
+    """How the reference is shaped and where the flight starts (take-off, heading)."""
+    from quadpilot.reference.plan import DEFAULT_TAKEOFF
+    from quadpilot.reference.shaping import DEFAULT_TILT_LIMIT_RAD
+
+    tilt = math.degrees(DEFAULT_TILT_LIMIT_RAD)
+    p.add_argument("--tilt-limit", type=tilt_degrees, default=DEFAULT_TILT_LIMIT_RAD,
+                   metavar="DEG", help="the shaped reference asks for at most this tilt "
+                   f"(default: {tilt:g}; the attitude interface's setpoint limit if "
+                   "smaller)")  # fmt: skip
+    p.add_argument("--max-speed", type=positive, metavar="M/S",
+                   help="horizontal speed of the shaped reference (default: the design's "
+                        "velocity weight, 0.5)")  # fmt: skip
+    p.add_argument("--takeoff-alt", type=positive, default=DEFAULT_TAKEOFF.altitude_m,
+                   metavar="M", help="from the ground: climb this high, then start the "
+                   f"trajectory there (default: {DEFAULT_TAKEOFF.altitude_m:g})")  # fmt: skip
 
 
 def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl") -> None:

@@ -1,23 +1,45 @@
 """Fly a reference trajectory in one process: the nonlinear model at 1 ms
 physics, the discrete Kalman filter and LQ servo at the loop rate, the
-filter started with the paper's initial error.  Prints the tracking metrics
-(or, with --json, exactly one JSON object with them on stdout); exits 1,
-naming the failsafe, if the autopilot's supervisor ended the flight early.
+filter started with the paper's initial error.  From hover (the paper's
+start) or from the ground (--start ground: take off to --takeoff-alt, fly
+the trajectory, descend and touch down).  Prints the tracking metrics over
+the trajectory (or, with --json, exactly one JSON object with them on
+stdout); exits 1, naming the reason, if the supervisor ended the flight
+early or a flight from the ground did not touch down.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
-from quadpilot.commands.common import add_flight_arguments, add_noise_arguments, positive
+from quadpilot.commands.common import (
+    add_flight_arguments,
+    add_noise_arguments,
+    add_reference_arguments,
+    degrees,
+    non_negative,
+    positive,
+)
 
 HELP = "fly a trajectory on the nonlinear model in one process and print tracking metrics"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_flight_arguments(p, duration_help="simulated seconds")
+    add_flight_arguments(p, duration_help="simulated seconds on the trajectory")
+    add_reference_arguments(p)
     add_noise_arguments(p, "in the simulated sensors and the plant")
+    p.add_argument("--start", choices=("hover", "ground"), default="hover",
+                   help="hover at the start point (the paper's), or rest on the ground "
+                        "Z = 0 and take off first (default: hover)")  # fmt: skip
+    p.add_argument("--start-yaw", type=degrees, default=0.0, metavar="DEG",
+                   help="the vehicle's heading at the start, from north (default: 0)")  # fmt: skip
+    p.add_argument("--vision-latency-ms", type=non_negative, default=0.0, metavar="MS",
+                   help="vision position and velocity arrive this late, stamped with their "
+                        "capture time (default: 0)")  # fmt: skip
+    p.add_argument("--no-latency-compensation", action="store_true",
+                   help="fuse vision on arrival instead of at its capture time")  # fmt: skip
     p.add_argument("--mass-scale", type=positive, default=1.0, metavar="S",
                    help="fly a vehicle with S times the design mass (default: 1)")  # fmt: skip
     p.add_argument("--inertia-scale", type=positive, default=1.0, metavar="S",
@@ -28,23 +50,35 @@ def run(args) -> int:
     from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
     from quadpilot.commands.common import print_metrics
     from quadpilot.designs import load_design
-    from quadpilot.model import state as S
+    from quadpilot.reference.plan import Takeoff
+    from quadpilot.reference.shaping import limits_for
     from quadpilot.reference.spec import parse_trajectory
 
     airframe, gains = load_design(
         args.airframe, args.gains, interface=args.interface, n_integrators=args.integrators
     )
-    trajectory = parse_trajectory(args.trajectory, start_ned_m=gains.trim_x[S.POS])
+    parse_trajectory(args.trajectory)  # a bad spec fails here, before the flight
     vehicle = airframe.scaled(mass=args.mass_scale, inertia=args.inertia_scale)
     noise = NoiseSettings.paper(gains, args.seed) if args.noise == "paper" else None
     record = simulate_closed_loop(
-        gains, trajectory, duration_s=args.duration, airframe=vehicle, noise=noise
-    )
+        gains, args.trajectory, duration_s=args.duration, airframe=vehicle, noise=noise,
+        start=args.start, start_yaw_rad=args.start_yaw,
+        takeoff=Takeoff(altitude_m=args.takeoff_alt),
+        reference_limits=limits_for(gains, tilt_limit_rad=args.tilt_limit,
+                                    horizontal_speed_m_s=args.max_speed),
+        vision_latency_s=args.vision_latency_ms * 1e-3,
+        latency_compensation=not args.no_latency_compensation,
+    )  # fmt: skip
     name = f"{args.interface} {args.integrators}-int"
     print_metrics(name, record.metrics(settle_s=args.settle), args.json)
+    if args.start == "ground" and not args.json:
+        print(record.phases_summary())
     if not record.tracked_to_end:
         ended = record.transitions[-1]
         print(f"flight did not track to its end: t = {ended.t_s:.2f} s: {ended.reason}",
               file=sys.stderr)  # fmt: skip
+        return 1
+    if args.start == "ground" and not record.landed:
+        print(f"no touchdown within {math.ceil(record.t_s[-1])} s of flight", file=sys.stderr)
         return 1
     return 0

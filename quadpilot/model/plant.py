@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
+from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
 from quadpilot.model.dynamics import (
     N_DISTURBANCES,
@@ -24,6 +25,7 @@ from quadpilot.model.dynamics import (
     rk4_step,
     state_derivative,
 )
+from quadpilot.model.frames import rotation_ned_frd
 from quadpilot.model.inputs import (
     AttitudeLoopParams,
     DirectMap,
@@ -136,3 +138,17 @@ class Plant:
                 x, u, interface == "rates", d, self.physics, self.attitude_loop, dt_s, n_steps
             )
         raise ValueError(f"unknown interface {interface!r}: expected 'direct' or 'attitude'")
+
+
+def ground_contact(x: np.ndarray) -> bool:
+    """The ground plane Z = 0: a vehicle at or below it and not climbing is put on it,
+    at rest, upright, heading kept (``x`` changed in place); True if it rests there.
+    The SITL's vehicle (``sitl/vehicle.py``) applies the same rule."""
+    descending = (rotation_ned_frd(x[S.PHI], x[S.THETA], x[S.PSI]) @ x[S.VEL])[2] >= 0.0
+    if not (x[S.Z] >= 0.0 and descending):
+        return False
+    x[S.Z] = 0.0
+    x[S.VEL] = 0.0
+    x[S.RATE] = 0.0
+    x[S.PHI] = x[S.THETA] = 0.0
+    return True

@@ -1,0 +1,31 @@
+"""Ground truth on the wire: the simulator's own state, for metrics only.
+
+DEBUG_FLOAT_ARRAY (#350, MAVLink 2) named ``TRUTH``, array_id 1, time_usec =
+simulated time, data[0:12] = X Y Z (NED, m), u v w (body FRD, m/s), φ θ ψ
+(rad), P Q R (body FRD, rad/s) of the model state at the tick, noise-free
+and never delayed or dropped; data[12:] = 0.  Sent every tick just before
+ATTITUDE.  No flight controller sends it (ArduPilot's own SITL sends its
+truth as SIMSTATE, with positions in degE7 — a centimetre, too coarse for
+millimetre metrics), and quadpilot never reads it for control: only the
+flight log's ``truth_`` columns (``quadpilot.flightlog``) take it, so metrics
+of a SITL flight measure where the vehicle was, not where vision said.
+"""
+
+from __future__ import annotations
+
+from quadpilot.model import state as S
+from sitl.vehicle import Vehicle
+from sitl.wire import mavlink
+
+TRUTH_NAME = b"TRUTH"
+TRUTH_ARRAY_ID = 1
+TRUTH_ORDER = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
+_LENGTH = 58  # DEBUG_FLOAT_ARRAY.data
+
+
+def truth_message(t_s: float, vehicle: Vehicle):
+    values = [float(vehicle.x[S.STATE_NAMES.index(name)]) for name in TRUTH_ORDER]
+    data = values + [0.0] * (_LENGTH - len(values))
+    return mavlink.MAVLink_debug_float_array_message(
+        round(t_s * 1e6), TRUTH_NAME, TRUTH_ARRAY_ID, data
+    )
