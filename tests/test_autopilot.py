@@ -9,6 +9,7 @@ import pytest
 from quadpilot.autopilot import Autopilot, FlightState, Request, SupervisorLimits, VehicleReport
 from quadpilot.autopilot.supervisor import Health, supervise
 from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
+from quadpilot.reference.plan import Phase, Takeoff
 
 S = FlightState
 DT_S = 0.01
@@ -164,3 +165,71 @@ def test_supervisor_transitions(state, health, expected):
     assert (verdict[0] if verdict else None) == expected
     if verdict:
         assert verdict[1] and "\n" not in verdict[1]
+
+
+# -- the reference: shaped, taken off, landed -------------------------------------------
+
+
+def _follow(autopilot, ticks, start_ned_m, t0_s=0.0, land_at=None):
+    """Step a vehicle that is exactly where the shaped reference was a tick ago."""
+    position = np.array(start_ned_m, float)
+    decisions = []
+    for k in range(ticks):
+        t = t0_s + k * DT_S
+        if land_at is not None and k == land_at:
+            assert autopilot.land("flight finished") is None  # our own descent
+        out = [Measurement(ATTITUDE, t, dict(phi=0.0, theta=0.0, psi=0.0, P=0.0, Q=0.0, R=0.0)),
+               Measurement(POSITION, t, dict(zip("XYZ", position.tolist()))),
+               Measurement(VELOCITY, t, dict(u=0.0, v=0.0, w=0.0))]  # fmt: skip
+        d = autopilot.step(t, out)
+        decisions.append(d)
+        if d.state != S.TRACKING:
+            break
+        position = d.shaped[:3].copy()
+    return decisions
+
+
+def test_a_step_target_is_shaped_before_the_servo_follows_it(gains):
+    ap = Autopilot(gains, "hold:x=5")
+    decisions = _follow(ap, 300, (0.0, 0.0, HOVER_Z_M))
+    assert all(d.reference[0] == 5.0 for d in decisions)  # the target jumps at once ...
+    shaped_x = np.array([d.shaped[0] for d in decisions])
+    assert shaped_x[0] == 0.0 and np.all(np.diff(shaped_x) >= 0.0)  # ... the reference moves
+    assert np.diff(shaped_x).max() / DT_S <= ap.reference_limits.horizontal_speed_m_s + 1e-9
+
+
+def test_from_the_ground_it_climbs_flies_and_lands_at_the_bounded_rates(gains):
+    takeoff = Takeoff(altitude_m=1.5)
+    ap = Autopilot(gains, "hold", takeoff=takeoff)
+    decisions = _follow(ap, 3000, (0.0, 0.0, 0.0), t0_s=2.0, land_at=1200)
+    phases = [d.phase for d in decisions]
+    assert phases[0] == Phase.TAKEOFF and Phase.TRAJECTORY in phases
+    on = phases.index(Phase.TRAJECTORY)
+    np.testing.assert_allclose(decisions[on].reference, [0.0, 0.0, -1.5])  # anchored up there
+    z = np.array([d.shaped[2] for d in decisions])
+    assert -np.diff(z).min() / DT_S <= takeoff.climb_rate_m_s + 1e-9
+    assert np.diff(z).max() / DT_S <= takeoff.descent_rate_m_s + 1e-9
+    touchdown = decisions[-1]
+    assert touchdown.state == S.LANDING and touchdown.request == Request.LAND
+    assert "touched down" in touchdown.transition.reason and ap.touched_down
+    assert phases[-2] == Phase.LANDING
+
+
+def test_land_from_a_start_in_the_air_is_the_vehicles_land_mode(gains):
+    ap = _tracking(gains)
+    tr = ap.land("flight finished")
+    assert (tr.old, tr.new) == (S.TRACKING, S.LANDING) and not ap.touched_down
+
+
+def test_measurements_are_fused_at_their_capture_time_within_the_fusion_delay(gains):
+    late_ticks = 5
+    ap = Autopilot(gains, "hold", fusion_delay_s=late_ticks * DT_S)
+    for k in range(40):
+        t = 3.0 + k * DT_S
+        out = _measurements(t)[:1]  # ATTITUDE now, vision and velocity captured 5 ticks ago
+        if k >= late_ticks:
+            out += _measurements(t - late_ticks * DT_S)[1:]
+        ap.step(t, out)
+    assert ap.state == S.TRACKING and ap.estimator.late == 0
+    ap.step(3.4, _measurements(3.4)[:1] + _measurements(3.0)[1:])  # later than the delay
+    assert ap.estimator.late == 1  # position and velocity in one update, at the horizon

@@ -17,6 +17,14 @@ from quadpilot.reference import (
     parse_trajectory,
     sample_positions_ned_m,
 )
+from quadpilot.reference.heading import HOLD_START, Heading
+from quadpilot.reference.plan import TOUCHDOWN_PUSH_M, FlightPlan, Phase, Takeoff
+from quadpilot.reference.shaping import (
+    ReferenceLimits,
+    ReferenceShaper,
+    limits_for,
+    sqrt_controller,
+)
 
 EXACT_TOL = 1e-12  # closed-form values computed the same way, up to rounding
 FD_STEP_S = 1e-5  # central finite-difference step
@@ -344,6 +352,10 @@ def test_bare_kinds_use_the_defaults_and_the_start_point():
         ("spiral:turns=up", "turns='up'"),  # not a choice
         ("file:", "path"),  # no path
         ("file:path=", "path"),  # no path
+        ("hold:yaw=north", "yaw='north'"),  # not a number or "path"
+        ("spiral:yaw_rate=inf", "yaw_rate='inf'"),  # not finite
+        ("spiral:yaw=path,yaw_rate=10", "yaw=path"),  # path and a rate
+        ("hold:yaw=1,yaw=2", "'yaw'"),  # duplicate
     ],
 )
 def test_bad_specs_are_one_line_errors_naming_the_problem(spec, named):
@@ -351,6 +363,16 @@ def test_bad_specs_are_one_line_errors_naming_the_problem(spec, named):
         parse_trajectory(spec)
     assert named in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_heading_parameters_reach_every_kind_but_file():
+    assert parse_trajectory("hold:yaw=90").heading == Heading("fixed", math.pi / 2)
+    assert parse_trajectory("ramp:yaw_rate=-30").heading == Heading("rate", None, -math.pi / 6)
+    assert parse_trajectory("spiral:yaw=path").heading == Heading("path")
+    assert parse_trajectory("spiral:yaw=45,yaw_rate=10").heading == Heading(
+        "rate", math.pi / 4, math.radians(10.0)
+    )
+    assert parse_trajectory("spiral").heading == HOLD_START
 
 
 def test_bad_start_point_is_an_error():
@@ -368,3 +390,181 @@ def test_help_documents_every_kind_parameter_and_default():
             line.split()[:1] == [name] and f"default {default}" in line
             for line in TRAJECTORY_HELP.splitlines()
         ), name
+
+
+# --- headings ----------------------------------------------------------------------------
+
+
+def test_a_held_fixed_or_turning_heading():
+    hold = HoldTrajectory()
+    assert HOLD_START.at(3.0, 0.7, hold) == (0.7, 0.0)
+    assert Heading("fixed", 1.2).at(3.0, 0.7, hold) == (1.2, 0.0)
+    assert Heading("rate", None, 0.5).at(2.0, 0.7, hold) == (1.7, 0.5)
+    assert Heading("rate", -1.0, 0.5).at(2.0, 0.7, hold) == (0.0, 0.5)
+
+
+def test_facing_along_the_path_is_the_velocity_direction_and_its_turn_rate():
+    spiral = SpiralTrajectory(start_ned_m=START)
+    path = Heading("path")
+    for t in (0.5, 3.0, 7.7, 13.0):
+        yaw, rate = path.at(t, 0.0, spiral)
+        v = spiral.velocity_ned_m_s(t)
+        assert yaw == pytest.approx(math.atan2(v[1], v[0]), abs=EXACT_TOL)
+        ahead, behind = (
+            path.at(t + FD_STEP_S, 0.0, spiral)[0],
+            path.at(t - FD_STEP_S, 0.0, spiral)[0],
+        )
+        assert rate == pytest.approx(math.remainder(ahead - behind, 2 * math.pi) / (2 * FD_STEP_S),
+                                     abs=FD_TOL)  # fmt: skip
+    assert path.at(0.0, 0.3, spiral) is None  # at rest: no direction
+    assert path.at(5.0, 0.3, HoldTrajectory()) is None
+
+
+# --- the flight plan ---------------------------------------------------------------------
+
+
+def test_a_take_off_climbs_smoothly_at_the_climb_rate_then_the_trajectory_starts_there():
+    ground = np.array([0.3, -0.2, 0.0])
+    spiral = SpiralTrajectory(start_ned_m=(0.3, -0.2, -1.5))
+    takeoff = Takeoff(climb_rate_m_s=0.4)
+    plan = FlightPlan(spiral, 0.2, ground, takeoff)
+    assert plan.trajectory_start_s == pytest.approx(1.875 * 1.5 / 0.4, abs=EXACT_TOL)
+    t = np.linspace(0.0, plan.trajectory_start_s, 2001)[:-1]
+    targets = [plan.target(tk) for tk in t]
+    z = np.array([tg.position_ned_m[2] for tg in targets])
+    vz = np.array([tg.velocity_ned_m_s[2] for tg in targets])
+    assert all(tg.phase == Phase.TAKEOFF and tg.yaw_rad == 0.2 for tg in targets)
+    np.testing.assert_allclose([tg.position_ned_m[:2] for tg in targets], [ground[:2]] * len(t))
+    assert z[0] == 0.0 and vz[0] == 0.0 and np.all(np.diff(z) < 0)  # up is -Z
+    assert -vz.min() == pytest.approx(0.4, rel=1e-5)  # the rate, at the middle
+    np.testing.assert_allclose(np.gradient(z, t), vz, atol=1e-4)
+    start = plan.target(plan.trajectory_start_s)
+    assert start.phase == Phase.TRAJECTORY
+    np.testing.assert_allclose(start.position_ned_m, spiral.position_ned_m(0.0), atol=EXACT_TOL)
+    np.testing.assert_allclose(start.velocity_ned_m_s, np.zeros(3), atol=EXACT_TOL)
+    later = plan.target(plan.trajectory_start_s + 4.0)
+    np.testing.assert_allclose(later.position_ned_m, spiral.position_ned_m(4.0), atol=EXACT_TOL)
+
+
+def test_landing_descends_from_where_the_target_was_to_below_the_ground():
+    ground = np.zeros(3)
+    plan = FlightPlan(HoldTrajectory(point_ned_m=(1.0, 2.0, -1.0)), 0.0, ground,
+                      Takeoff(descent_rate_m_s=0.25))  # fmt: skip
+    land_at = plan.trajectory_start_s + 3.0
+    plan.land(land_at)
+    end = plan.landing_end_s
+    assert end - land_at == pytest.approx(1.875 * (1.0 + TOUCHDOWN_PUSH_M) / 0.25)
+    t = np.linspace(land_at, end, 500)
+    vz = np.array([plan.target(tk).velocity_ned_m_s[2] for tk in t])
+    assert vz.max() == pytest.approx(0.25, rel=1e-4) and vz.min() >= 0.0
+    final = plan.target(end + 10.0)
+    assert final.phase == Phase.LANDING
+    np.testing.assert_allclose(final.position_ned_m, [1.0, 2.0, TOUCHDOWN_PUSH_M], atol=EXACT_TOL)
+    assert plan.target(land_at - 0.01).phase == Phase.TRAJECTORY
+
+
+def test_a_flight_started_in_the_air_has_no_take_off_and_cannot_land_itself():
+    plan = FlightPlan(HoldTrajectory(point_ned_m=START), 0.0)
+    assert plan.trajectory_start_s == 0.0 and not plan.can_land
+    assert plan.target(0.0).phase == Phase.TRAJECTORY
+    with pytest.raises(ValueError, match="no ground"):
+        plan.land(1.0)
+
+
+def test_facing_along_the_path_holds_the_last_heading_at_rest():
+    ramp = RampTrajectory(start_ned_m=START, vx_m_s=0.0, vy_m_s=0.2, delay_s=1.0,
+                          heading=Heading("path"))  # fmt: skip
+    plan = FlightPlan(ramp, 0.4)
+    assert plan.target(0.5).yaw_rad == 0.4  # before the ramp moves: the start heading
+    assert plan.target(2.0).yaw_rad == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize("field", ["altitude_m", "climb_rate_m_s", "descent_rate_m_s"])
+@pytest.mark.parametrize("value", [0.0, -1.0, math.nan])
+def test_bad_take_off_settings_are_errors(field, value):
+    with pytest.raises(ValueError, match=field):
+        Takeoff(**{field: value})
+
+
+# --- the command shaper ------------------------------------------------------------------
+
+LIMITS = ReferenceLimits(horizontal_speed_m_s=0.5, vertical_speed_m_s=0.3,
+                         horizontal_accel_m_s2=1.0, vertical_accel_m_s2=0.8,
+                         yaw_rate_rad_s=0.5, yaw_accel_rad_s2=0.5)  # fmt: skip
+DT_S = 0.01
+PASS_THROUGH_M = 1e-5  # the trapezoid rule's error on the spiral's motion, 2.3 µm, fed back
+
+
+def _shape(target, t_s, start=(0.0, 0.0, 0.0), yaw=0.0, yaw0=0.0, limits=LIMITS):
+    shaper = ReferenceShaper(limits, DT_S, start, yaw0)
+    out = []
+    for t in t_s:
+        p = target.position_ned_m(t)
+        out.append(shaper.shape(p, target.velocity_ned_m_s(t), target.acceleration_ned_m_s2(t),
+                                yaw, 0.0))  # fmt: skip
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+def test_a_target_within_the_limits_is_followed_without_lag():
+    spiral = SpiralTrajectory()  # 0.31 m/s, ≤ 0.47 m/s²: inside LIMITS
+    t = np.arange(0.0, 30.0, DT_S)
+    shaped, _ = _shape(spiral, t)
+    target = sample_positions_ned_m(spiral, t)
+    assert np.abs(shaped - target).max() < PASS_THROUGH_M
+
+
+def test_a_ten_metre_step_is_flown_at_bounded_speed_and_acceleration_without_overshoot():
+    t = np.arange(0.0, 40.0, DT_S)
+    shaped, _ = _shape(HoldTrajectory(point_ned_m=(6.0, 8.0, 0.0)), t)
+    distance = np.linalg.norm(shaped[:, :2], axis=1)
+    speed = np.linalg.norm(np.diff(shaped[:, :2], axis=0), axis=1) / DT_S
+    accel = np.linalg.norm(np.diff(shaped[:, :2], 2, axis=0), axis=1) / DT_S**2
+    assert speed.max() <= LIMITS.horizontal_speed_m_s * (1 + 1e-9)
+    assert accel.max() <= LIMITS.horizontal_accel_m_s2 * (1 + 1e-6)
+    assert np.all(np.diff(distance) >= -1e-12) and distance.max() <= 10.0 + 1e-9
+    np.testing.assert_allclose(shaped[-1, :2] / distance[-1], [0.6, 0.8], atol=1e-9)  # straight
+    assert abs(distance[-1] - 10.0) < 1e-6
+
+
+def test_a_climb_uses_the_vertical_limits():
+    t = np.arange(0.0, 30.0, DT_S)
+    shaped, _ = _shape(HoldTrajectory(point_ned_m=(0.0, 0.0, -5.0)), t)
+    climb = -np.diff(shaped[:, 2]) / DT_S
+    assert climb.max() == pytest.approx(LIMITS.vertical_speed_m_s, rel=1e-6)
+    assert shaped[-1, 2] == pytest.approx(-5.0, abs=1e-6)
+
+
+def test_a_heading_step_takes_the_short_way_round():
+    t = np.arange(0.0, 15.0, DT_S)
+    _, yaw = _shape(HoldTrajectory(), t, yaw=math.radians(-170.0), yaw0=math.radians(170.0))
+    turned = np.degrees(yaw - yaw[0])
+    assert turned.max() == pytest.approx(20.0, abs=1e-4) and turned.min() >= -1e-9
+    assert np.abs(np.diff(yaw) / DT_S).max() <= LIMITS.yaw_rate_rad_s * (1 + 1e-9)
+
+
+def test_the_sqrt_controller_is_linear_near_zero_and_a_braking_curve_beyond():
+    k, a, dt = 2.0, 1.0, 0.01
+    assert sqrt_controller(0.1, k, a, dt) == pytest.approx(0.2)
+    assert sqrt_controller(-0.1, k, a, dt) == pytest.approx(-0.2)
+    assert sqrt_controller(3.0, k, a, dt) == pytest.approx(math.sqrt(2 * a * (3.0 - a / 8)))
+    edge = a / k**2  # continuous where the two meet
+    assert sqrt_controller(edge * (1 + 1e-9), k, a, dt) == pytest.approx(k * edge, rel=1e-6)
+    assert sqrt_controller(1e-4, 200.0, a, dt) == pytest.approx(1e-4 / dt)  # never past in dt
+
+
+def test_limits_come_from_the_design(committed_gains):
+    direct, attitude = committed_gains("direct-2int"), committed_gains("attitude-2int")
+    g = 9.80665
+    d = limits_for(direct)
+    assert d.horizontal_accel_m_s2 == pytest.approx(0.5 * g * math.tan(math.radians(25.0)),
+                                                    rel=1e-3)  # fmt: skip
+    assert d.horizontal_speed_m_s == 0.5 and d.vertical_speed_m_s == 0.3
+    a = limits_for(attitude, tilt_limit_rad=math.radians(30.0))
+    assert a.horizontal_accel_m_s2 == pytest.approx(0.5 * g * math.tan(math.radians(5.0)),
+                                                    rel=1e-3)  # its ±5° setpoint limit  # fmt: skip
+    assert a.yaw_rate_rad_s == pytest.approx(0.5 * math.radians(10.0))
+    thrust = attitude.input_row["thrust"]
+    share = attitude.servo.input_limits[thrust] / attitude.trim_u[thrust]
+    assert a.vertical_accel_m_s2 == pytest.approx(0.5 * g * share, rel=1e-3)
+    with pytest.raises(ValueError, match="tilt limit"):
+        limits_for(direct, tilt_limit_rad=math.radians(95.0))

@@ -232,12 +232,15 @@ class StateEstimator:
 
     def _tick_of(self, time_s: float) -> _Tick:
         """The waiting tick a capture time belongs to: the latest one at or before it (half
-        a tick's grace); the oldest, counted late, if the horizon has passed it."""
+        a tick's grace); the oldest if there is none — counted late if the horizon had
+        passed it (not if it was captured before the estimate started)."""
         times = [tick.t_s for tick in self._ticks]
-        at = int(np.searchsorted(times, time_s + 0.5 * self.gains.dt_s, side="right")) - 1
+        grace_s = 0.5 * self.gains.dt_s
+        at = int(np.searchsorted(times, time_s + grace_s, side="right")) - 1
         if at < 0:
-            self.late += 1
             at = 0
+            if time_s < times[-1] - self.fusion_delay_s - grace_s:
+                self.late += 1
         return self._ticks[at]
 
     def _rows(self, names: tuple[str, ...]):

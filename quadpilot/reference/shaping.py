@@ -7,21 +7,26 @@ is asked to follow is first shaped into a move the design can fly: a rate-
 and acceleration-limited second-order prefilter with the target's velocity
 and acceleration fed forward, as ArduPilot's position controller shapes its
 targets (``shape_pos_vel_accel`` and ``sqrt_controller`` in
-libraries/AP_Math/control.cpp).  Per tick of dt, for the shaped position
-p_s and velocity v_s and the target (p_t, v_t, a_t):
+libraries/AP_Math/control.cpp).  The shaped reference is the target plus an
+offset δ (and its rate ω); per tick of dt, for the target (p_t, v_t, a_t):
 
-    v_des = v_t + sqrt_controller(p_t − p_s),          |v_des| ≤ v_max
-    a_s   = a_t + k_v (v_des − v_s),                   |a_s|   ≤ a_max
-    p_s  += v_s dt + ½ a_s dt²,   v_s += a_s dt
+    v_des = v_t + sqrt_controller(−δ),                 |v_des| ≤ v_max
+    a_s   = a_t + k_v (v_des − (v_t + ω)),             |a_s|   ≤ a_max
+    ω    += (a_s − a_t) dt,   δ += ω dt,   p_s = p_t + δ
 
-with sqrt_controller(e) = k_p e near zero and √(2 a_brake (|e| − a_brake /
-2 k_p²)) along e farther out, the braking curve that stops at the target
-without overshoot; k_v = 4 k_p makes the linear part critically damped.
-The horizontal pair is one vector (limits on its length, so a diagonal
-move is no faster than a straight one), the vertical axis and the heading
+with sqrt_controller(e) = k_p e near zero and √(2 a_max (|e| − a_max /
+2 k_p²)) along e farther out, the braking curve that stops without
+overshoot; k_v = 4 k_p makes the linear part critically damped.  What the
+target does that its own velocity and acceleration do not explain — a jump
+of the hold point, the velocity step at a corner — is moved into the offset
+(δ −= Δp_t − ½ (v_t + v_t⁻) dt, ω −= Δv_t − ½ (a_t + a_t⁻) dt), so the shaped
+reference stays continuous and closes the gap within the limits.  The
+horizontal pair is one vector (limits on its length, so a diagonal move is
+no faster than a straight one); the vertical axis and the heading
 (differences on the circle) are shaped on their own.  The shaper starts at
 rest where the vehicle is; a target that starts there too and stays within
-the limits is followed with no lag, since with zero errors a_s = a_t.
+the limits passes through untouched (δ = ω = 0, up to the trapezoid rule's
+error on its motion).
 
 ``limits_for`` takes the limits from the design: the horizontal acceleration
 from the tilt limit (default 25°, or the attitude interface's roll/pitch
@@ -129,26 +134,44 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
 
 
 class _Axis:
-    """One shaped group: a vector (horizontal pair, vertical, or heading) and its limits."""
+    """One shaped group (the horizontal pair, the vertical, or the heading): the shaped
+    reference as the target plus an offset (δ, ω) that only the limits make non-zero."""
 
-    def __init__(self, p, v, speed_max, accel_max, gain_1_s, dt_s, circular=False):
-        self.p, self.v = np.array(p, float), np.array(v, float)
+    def __init__(self, start, speed_max, accel_max, gain_1_s, dt_s, circular=False):
+        self.start = np.array(start, float)
         self.speed_max, self.accel_max = speed_max, accel_max
         self.k_p, self.k_v, self.dt_s = gain_1_s, 4.0 * gain_1_s, dt_s
         self.circular = circular
+        self.offset = self.offset_rate = None  # δ, ω: shaped − target, in position and rate
+        self._last = None  # the last target (p, v, a)
 
-    def step(self, p_t: np.ndarray, v_t: np.ndarray, a_t: np.ndarray) -> None:
-        error = p_t - self.p
-        if self.circular:
-            error = np.array([math.remainder(e, 2.0 * math.pi) for e in error])
-        size = float(np.linalg.norm(error))
-        closing = np.zeros_like(error)
-        if size > 0.0:
-            closing = error * (sqrt_controller(size, self.k_p, self.accel_max, self.dt_s) / size)
-        v_des = _clip_norm(v_t + closing, self.speed_max)
-        a = _clip_norm(a_t + self.k_v * (v_des - self.v), self.accel_max)
-        self.p = self.p + self.v * self.dt_s + 0.5 * a * self.dt_s**2
-        self.v = self.v + a * self.dt_s
+    def _wrapped(self, e: np.ndarray) -> np.ndarray:
+        return np.remainder(e + math.pi, 2.0 * math.pi) - math.pi if self.circular else e
+
+    def step(self, p_t: np.ndarray, v_t: np.ndarray, a_t: np.ndarray) -> np.ndarray:
+        """The shaped value at this tick's target (the first call: where it started)."""
+        dt = self.dt_s
+        if self._last is None:  # at rest where the vehicle is
+            self.offset, self.offset_rate = self._wrapped(self.start - p_t), -v_t
+        else:
+            # What the target did that its own derivatives do not explain (a jump of the
+            # hold point, a corner's velocity step) becomes offset, so the shaped value
+            # stays continuous; smooth motion passes through untouched.
+            p0, v0, a0 = self._last
+            self.offset = self.offset - self._wrapped(p_t - p0 - 0.5 * (v0 + v_t) * dt)
+            self.offset_rate = self.offset_rate - (v_t - v0 - 0.5 * (a0 + a_t) * dt)
+            size = float(np.linalg.norm(self.offset))
+            closing = np.zeros_like(self.offset)
+            if size > 0.0:
+                closing = -self.offset * (
+                    sqrt_controller(size, self.k_p, self.accel_max, dt) / size
+                )
+            v_des = _clip_norm(v_t + closing, self.speed_max)
+            a_s = _clip_norm(a_t + self.k_v * (v_des - v_t - self.offset_rate), self.accel_max)
+            self.offset_rate = self.offset_rate + (a_s - a_t) * dt
+            self.offset = self.offset + self.offset_rate * dt
+        self._last = (p_t, v_t, a_t)
+        return p_t + self.offset
 
 
 class ReferenceShaper:
@@ -158,33 +181,19 @@ class ReferenceShaper:
     def __init__(self, limits: ReferenceLimits, dt_s: float, position_ned_m, yaw_rad: float):
         p, lim = np.asarray(position_ned_m, float), limits
         self.limits = limits
-        self._horizontal = _Axis(
-            p[:2],
-            np.zeros(2),
-            lim.horizontal_speed_m_s,
-            lim.horizontal_accel_m_s2,
-            POSITION_GAIN_1_S,
-            dt_s,
-        )
-        self._vertical = _Axis(
-            p[2:],
-            np.zeros(1),
-            lim.vertical_speed_m_s,
-            lim.vertical_accel_m_s2,
-            POSITION_GAIN_1_S,
-            dt_s,
-        )
-        self._heading = _Axis([yaw_rad], np.zeros(1), lim.yaw_rate_rad_s, lim.yaw_accel_rad_s2,
-                              YAW_GAIN_1_S, dt_s, circular=True)  # fmt: skip
+        self._horizontal = _Axis(p[:2], lim.horizontal_speed_m_s, lim.horizontal_accel_m_s2,
+                                 POSITION_GAIN_1_S, dt_s)  # fmt: skip
+        self._vertical = _Axis(p[2:], lim.vertical_speed_m_s, lim.vertical_accel_m_s2,
+                               POSITION_GAIN_1_S, dt_s)  # fmt: skip
+        self._heading = _Axis([yaw_rad], lim.yaw_rate_rad_s, lim.yaw_accel_rad_s2, YAW_GAIN_1_S,
+                              dt_s, circular=True)  # fmt: skip
 
     def shape(self, position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2, yaw_rad,
               yaw_rate_rad_s) -> tuple[np.ndarray, float]:  # fmt: skip
-        """The shaped (position, heading) for this tick, then one tick's step towards this
-        tick's target."""
+        """The shaped (position, heading) for this tick's target."""
         p, v, a = (np.asarray(x, float) for x in (position_ned_m, velocity_ned_m_s,
                                                    acceleration_ned_m_s2))  # fmt: skip
-        shaped = np.concatenate([self._horizontal.p, self._vertical.p]), float(self._heading.p[0])
-        self._horizontal.step(p[:2], v[:2], a[:2])
-        self._vertical.step(p[2:], v[2:], a[2:])
-        self._heading.step(np.array([yaw_rad]), np.array([yaw_rate_rad_s]), np.zeros(1))
-        return shaped
+        horizontal = self._horizontal.step(p[:2], v[:2], a[:2])
+        vertical = self._vertical.step(p[2:], v[2:], a[2:])
+        heading = self._heading.step(np.array([yaw_rad]), np.array([yaw_rate_rad_s]), np.zeros(1))
+        return np.concatenate([horizontal, vertical]), float(heading[0])

@@ -1,0 +1,65 @@
+"""Late vision over MAVLink: the lockstep SITL delays its vision messages by
+VIS_LATENCY_MS and stamps them with their capture time; the autopilot, with the
+latency as its fusion delay, fuses them at that time.  Errors are measured against
+the SITL's ground truth (its TRUTH message), since the logged vision is late too."""
+
+import numpy as np
+
+from quadpilot.autopilot import Autopilot
+from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
+from quadpilot.link.connection import VehicleLink
+from quadpilot.link.profiles import SITL
+from quadpilot.loop import FlightLoop
+from quadpilot.metrics import tracking_metrics
+from sitl.truth import TRUTH_ORDER
+from sitl.wire import mavlink as M
+
+DURATION_S = 20.0
+WALL_BOUND_S = 120.0
+LATENCY_MS = 60.0
+LATENCY_FACTOR = 1.5  # compensated steady rms vs none, as in-process
+UNCOMPENSATED_WORSE = 3.0
+POSITION = [TRUTH_ORDER.index(n) for n in ("X", "Y", "Z")]
+
+
+def _fly(lockstep_sitl, gains, latency_ms, fusion_delay_s):
+    """Steady metrics of the spiral from the truth; also the estimator's late count."""
+    truth: dict[int, list[float]] = {}
+    with lockstep_sitl(VIS_LATENCY_MS=latency_ms) as (_, client, url):
+
+        def collect(_loop):
+            for msg in client.receive(0.0, only=frozenset({M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY})):
+                truth[msg.time_usec] = [msg.data[i] for i in POSITION]
+
+        link = VehicleLink(url, SITL)
+        link.open(heartbeat_timeout_s=10.0)
+        autopilot = Autopilot(gains, "spiral", initial_offset=PAPER_INITIAL_ERROR,
+                              fusion_delay_s=fusion_delay_s)  # fmt: skip
+        loop = FlightLoop(link, autopilot, on_tick=collect)
+        try:
+            loop.start()
+            loop.run(DURATION_S, WALL_BOUND_S)
+            loop.finish()
+        finally:
+            link.close()
+    record = loop.record()
+    tracking = record.state == "tracking"
+    t = record.columns["t_s"][tracking]
+    stamps = np.round((t + autopilot.t0_s) * 1e6).astype(int)
+    known = np.array([s in truth for s in stamps])
+    assert known[1:].all()  # all but the first tick, sent before the client's first read
+    flown = np.array([truth[s] for s in stamps[known]])
+    m = tracking_metrics(t[known], flown, record.series("ref_", "XYZ")[tracking][known])
+    return m, autopilot.estimator.late
+
+
+def test_late_vision_over_mavlink_is_fused_at_its_capture_time(committed_gains, lockstep_sitl):
+    gains = committed_gains("direct-2int")
+    on_time, _ = _fly(lockstep_sitl, gains, 0.0, 0.0)
+    compensated, late = _fly(lockstep_sitl, gains, LATENCY_MS, LATENCY_MS * 1e-3)
+    uncompensated, _ = _fly(lockstep_sitl, gains, LATENCY_MS, 0.0)
+    assert late == 0  # every vision message arrived within the fusion delay
+    assert compensated.steady_rms_error_m <= LATENCY_FACTOR * on_time.steady_rms_error_m
+    assert compensated.steady_max_error_m < 0.01
+    rms = uncompensated.steady_rms_error_m
+    assert rms is None or rms > UNCOMPENSATED_WORSE * compensated.steady_rms_error_m
