@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from quadpilot.closedloop import FlightRecord, NoiseSettings, simulate_closed_loop  # noqa: E402
 from quadpilot.design.pipeline import design_gains  # noqa: E402
-from quadpilot.metrics import TRANSIENT_THRESHOLD_M, format_table  # noqa: E402
+from quadpilot.metrics import DEFAULT_SETTLE_S, TRANSIENT_THRESHOLD_M, format_table  # noqa: E402
 from quadpilot.model import state as S  # noqa: E402
 from quadpilot.model.airframe import load_airframe  # noqa: E402
 from quadpilot.reference.spec import parse_trajectory  # noqa: E402
@@ -99,18 +99,21 @@ def _cell(value, digits: int) -> str:
 
 def markdown_table(rows: dict[str, FlightRecord]) -> str:
     header = (
-        "| run | transient_s | steady_max_error_m | steady_rms_error_m | "
+        "| run | transient_s | steady_max_error_m | steady_rms_error_m | steady_samples | "
         f"max / rms error after {LATE_WINDOW_START_S:g} s (m) | max tilt (deg) | "
-        "max speed (m/s) |"
+        "max speed (m/s) | max yaw drift (deg) | any input saturated | rotor clipped |"
     )
-    lines = [header, "|" + "---|" * 7]
+    lines = [header, "|" + "---|" * 11]
     for name, record in rows.items():
         m = record.metrics()
         late_max, late_rms = late_errors_m(record)
         lines.append(
             f"| {name} | {_cell(m.transient_s, 4)} | {_cell(m.steady_max_error_m, 3)} | "
-            f"{_cell(m.steady_rms_error_m, 3)} | {_cell(late_max, 3)} / {_cell(late_rms, 3)} | "
-            f"{_cell(m.max_tilt_deg, 3)} | {_cell(m.max_speed_m_s, 3)} |"
+            f"{_cell(m.steady_rms_error_m, 3)} | {m.steady_samples} | "
+            f"{_cell(late_max, 3)} / {_cell(late_rms, 3)} | "
+            f"{_cell(m.max_tilt_deg, 3)} | {_cell(m.max_speed_m_s, 3)} | "
+            f"{_cell(m.max_yaw_error_deg, 3)} | {_cell(m.saturated_fraction, 3)} | "
+            f"{_cell(m.rotor_clipped_fraction, 3)} |"
         )
     return "\n".join(lines)
 
@@ -166,8 +169,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.duration:g} s of the default `{TRAJECTORY}` reference. Gains are designed "
         "from the nominal airframe in every row; the model-error rows fly a vehicle whose "
         "mass and inertia are both scaled. transient_s is the time after which the error "
-        f"stays below {TRANSIENT_THRESHOLD_M * 100:g} cm (— if it never does, and then the "
-        "steady columns are empty too).\n\n"
+        f"stays below {TRANSIENT_THRESHOLD_M * 100:g} cm (— if it never does); the steady "
+        f"columns are over a fixed window from {DEFAULT_SETTLE_S:g} s to the end, "
+        "steady_samples long, whatever the error does (the whole flight is below 1 cm after "
+        "the transient only if transient_s is given); the yaw drift is from the held start "
+        'heading (no design here tracks ψ); "rotor clipped" is the fraction of ticks with '
+        "a rotor speed command at the airframe's limit.\n\n"
         f"{table}\n\n"
         "![Fig. 3](fig3_spiral.png)\n\n![Fig. 4](fig4_tracking_error.png)\n"
     )

@@ -44,9 +44,9 @@ def test_each_integrator_drives_the_input_the_physics_says(gains):
     servo = ServoLaw(gains)
     expected = [gains.input_row[DRIVES[gains.interface][n]] for n in gains.tracked_names]
     if gains.n_integrators >= 1:
-        assert list(servo.drives_i) == expected
+        assert list(servo.drives[0]) == expected
     if gains.n_integrators == 2:
-        assert list(servo.drives_ii) == expected
+        assert list(servo.drives[1]) == expected
 
 
 def test_command_follows_the_formula_through_saturation_at_any_heading(gains):

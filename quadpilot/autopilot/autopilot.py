@@ -246,7 +246,7 @@ class Autopilot:
         LANDING and requests the vehicle's land mode at touchdown.  Otherwise (started in
         the air, or not tracking) as ``end``: the vehicle's land mode at once."""
         if self.state == FlightState.TRACKING and self.plan is not None and self.plan.can_land:
-            self.plan.land(self._t_s)
+            self.plan.land(self._t_s, self.shaper.stopping_point_ned_m())
             log.info("t=%.2f s: %s: descending at %.2f m/s", self._t_s, reason,
                      self.plan.takeoff.descent_rate_m_s)  # fmt: skip
             return None

@@ -53,20 +53,30 @@ class ServoLaw:
         self._trim_tracked = gains.trim_state[self._rows]
         self._xy = [gains.state_row["X"], gains.state_row["Y"]]  # in the state
         self._xy_tracked = [gains.tracked_names.index("X"), gains.tracked_names.index("Y")]
-        self._psi = gains.tracked_names.index("psi") if "psi" in gains.tracked_names else None
+        self._psi = gains.state_row["psi"] if "psi" in gains.tracked_names else None
         self._Kx = gains.servo.Kx
-        self._KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
-        self._KII = gains.servo.KII if gains.servo.KII.size else np.zeros((m, p))
-        self.drives_i = _driven_inputs(self._KI, self.limits)
-        self.drives_ii = _driven_inputs(self._KII, self.limits)
+        KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
+        KII = gains.servo.KII if gains.servo.KII.size else np.zeros((m, p))
+        self._K_e = np.hstack([KI, KII])  # on [e_I; e_II]
+        self.drives = np.vstack([_driven_inputs(KI, self.limits),
+                                 _driven_inputs(KII, self.limits)])  # fmt: skip
+        columns = np.arange(p)
+        self._K_drive = np.vstack([KI[self.drives[0], columns], KII[self.drives[1], columns]])
         self._dt_s = float(gains.dt_s)
-        self.e_i, self.e_ii = np.zeros(p), np.zeros(p)  # earth axes (NED), ψ
+        self._e = np.zeros((2, p))  # [e_I; e_II] in earth axes (NED), ψ
         self.saturated = False  # any input clipped on the last tick
         self.clipped = np.zeros(m, bool)  # which
 
+    @property
+    def e_i(self) -> np.ndarray:
+        return self._e[0]
+
+    @property
+    def e_ii(self) -> np.ndarray:
+        return self._e[1]
+
     def reset(self) -> None:
-        self.e_i[:] = 0.0
-        self.e_ii[:] = 0.0
+        self._e[:] = 0.0
 
     def command(self, x_dev: np.ndarray, reference_abs: np.ndarray, heading_rad: float):
         """Input (interface units, absolute) for this tick at heading ψ (rad); advances
@@ -75,42 +85,26 @@ class ServoLaw:
         z = np.array(x_dev, float)
         z[self._rows] -= np.asarray(reference_abs, float) - self._trim_tracked
         if self._psi is not None:
-            i = self._rows[self._psi]
-            z[i] = math.remainder(z[i], 2.0 * math.pi)
+            z[self._psi] = math.remainder(z[self._psi], 2.0 * math.pi)
         z[self._xy] = T.T @ z[self._xy]
-        e_i, e_ii = self._to_heading(self.e_i, T), self._to_heading(self.e_ii, T)
-        du = -(self._Kx @ z + self._KI @ e_i + self._KII @ e_ii)
+        e = self._e.copy()  # to the heading frame: each row's X, Y pair turned by −ψ
+        e[:, self._xy_tracked] = self._e[:, self._xy_tracked] @ T
+        du = -(self._Kx @ z + self._K_e @ e.ravel())
         u = self._trim_u + np.clip(du, -self.limits, self.limits)
-        # +1 / -1: the input is clipped at its upper / lower limit
-        side = np.where(du > self.limits, 1.0, np.where(du < -self.limits, -1.0, 0.0))
+        side = (du > self.limits).astype(float) - (du < -self.limits)  # +1 / -1: clipped high / low
         self.clipped = side != 0.0
         self.saturated = bool(self.clipped.any())
         if np.isnan(du).any():
             self.saturated = True
             return u
-        step_ii = self._dt_s * e_i  # e_II += dt e_I, from the old e_I
-        step_i = -self._dt_s * z[self._rows]  # e_I += dt (r − I_r x̂)
-        e_ii += self._gate(step_ii, self._KII, self.drives_ii, side)
-        e_i += self._gate(step_i, self._KI, self.drives_i, side)
-        self.e_i, self.e_ii = self._to_earth(e_i, T), self._to_earth(e_ii, T)
+        # e_II += dt e_I (the old e_I), e_I += dt (r − I_r x̂); a step that would push the
+        # input its integrator drives further into a limit holds
+        step = self._dt_s * np.vstack([-z[self._rows], e[0]])
+        step[-self._K_drive * step * side[self.drives] > 0.0] = 0.0
+        e += step
+        self._e[:] = e
+        self._e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T.T
         return u
-
-    def _gate(self, step: np.ndarray, K: np.ndarray, drives: np.ndarray, side: np.ndarray):
-        """The integrator step with the entries zeroed that would push their clipped input
-        further into its limit (input change −K[d, j] step_j, same sign as the clip)."""
-        columns = np.arange(len(step))
-        push = -K[drives, columns] * step * side[drives]
-        return np.where(push > 0.0, 0.0, step)
-
-    def _to_heading(self, e: np.ndarray, T: np.ndarray) -> np.ndarray:
-        out = e.copy()
-        out[self._xy_tracked] = T.T @ e[self._xy_tracked]
-        return out
-
-    def _to_earth(self, e: np.ndarray, T: np.ndarray) -> np.ndarray:
-        out = e.copy()
-        out[self._xy_tracked] = T @ e[self._xy_tracked]
-        return out
 
 
 def _driven_inputs(K: np.ndarray, limits: np.ndarray) -> np.ndarray:

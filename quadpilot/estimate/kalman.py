@@ -5,7 +5,8 @@ The filter estimates the reduced state as a deviation from trim, positions in
 NED.  The design model is linearized at ψ = 0; at heading ψ the same model
 holds in the heading frame, so each prediction uses it turned to the current
 heading: x⁻ = F x⁺ + B (u − u_trim) with F = T Φ Tᵀ, B = T Γ, Q = T Q_d Tᵀ,
-T(ψ) the heading rotation of the X, Y pair (``frames.heading_rotation``).
+T(ψ) the heading rotation of the X, Y pair (``frames.heading_rotation``) —
+on the tick's path as T (Φ Tᵀ x⁺ + Γ (u − u_trim)), two turns of a pair.
 Measurements need no turning: vision measures X Y Z in NED, the velocity and
 the gyro are in body axes.
 
@@ -65,7 +66,7 @@ class _Tick:
     t_s: float
     u_held: np.ndarray  # the input held into the tick (deviation from trim)
     measured: list[dict[str, float]]  # the measurement sets captured in it, in arrival order
-    prediction: tuple | None = None  # (F, B, Q, du) of the prediction out of the tick
+    prediction: tuple | None = None  # (heading rotation, du) of the prediction out of it
 
 
 class StateEstimator:
@@ -103,7 +104,7 @@ class StateEstimator:
         self._rows_of: dict[tuple[str, ...], tuple] = {}
         self._eye = np.eye(n)
         self._update_due = None  # (K, H, R) of an update whose covariance step is due
-        self._predict_due = None  # (F, Q) of a prediction whose covariance step is due
+        self._predict_due = None  # the heading rotation of a prediction whose P step is due
         if not (math.isfinite(fusion_delay_s) and fusion_delay_s >= 0):
             raise ValueError(f"fusion delay {fusion_delay_s!r} s: must be >= 0")
         self.fusion_delay_s = float(fusion_delay_s)
@@ -167,8 +168,7 @@ class StateEstimator:
         x = self.kf.x
         for tick in self._ticks:
             if tick.prediction is not None:
-                F, B, _, du = tick.prediction
-                x = F @ x + B @ du
+                x = self._predicted(x, *tick.prediction)
         self._x_now = x
 
     def predict(self, u_abs: np.ndarray, heading_rad: float) -> None:
@@ -177,12 +177,12 @@ class StateEstimator:
         covariance step waits for ``catch_up``; with a fusion delay only the estimate
         now moves, the horizon follows in ``fuse_due``."""
         du = np.asarray(u_abs, float) - self._trim_u
-        F, B, Q = self._turned(heading_rad)
+        R = heading_rotation(heading_rad)
         if self.fusion_delay_s == 0:
-            self._propagate(F, B, Q, du)
+            self._propagate(R, du)
             return
-        self._ticks[-1].prediction = (F, B, Q, du)
-        self._x_now = F @ self._x_now + B @ du
+        self._ticks[-1].prediction = (R, du)
+        self._x_now = self._predicted(self._x_now, R, du)
         self._u_held = du
 
     def catch_up(self) -> None:
@@ -194,8 +194,12 @@ class StateEstimator:
             self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
             self._update_due = None
         if self._predict_due is not None:
-            F, Q = self._predict_due
-            self.kf.P = F @ self.kf.P @ F.T + Q
+            T = self._eye.copy()
+            T[np.ix_(self._xy, self._xy)] = self._predict_due
+            g = self.gains
+            self.kf.F, self.kf.B = T @ g.model.Phi @ T.T, T @ g.model.Gamma
+            self.kf.Q = T @ g.kalman.Qd @ T.T
+            self.kf.P = self.kf.F @ self.kf.P @ self.kf.F.T + self.kf.Q
             self._predict_due = None
 
     # -- the parts ----------------------------------------------------------------
@@ -215,20 +219,22 @@ class StateEstimator:
         self.kf.x = self.kf.x + K @ (z - y_pred)
         self._update_due = (K, H, R)
 
-    def _propagate(self, F, B, Q, du) -> None:
+    def _propagate(self, R: np.ndarray, du: np.ndarray) -> None:
+        """The prediction of the state; its covariance step (with F = T Φ Tᵀ,
+        Q = T Q_d Tᵀ for this heading rotation R) is left due."""
         self.catch_up()
-        self.kf.x = F @ self.kf.x + B @ du
-        self.kf.F, self.kf.B, self.kf.Q = F, B, Q
+        self.kf.x = self._predicted(self.kf.x, R, du)
         if self.fusion_delay_s == 0:
             self._u_held = du
-        self._predict_due = (F, Q)
+        self._predict_due = R
 
-    def _turned(self, heading_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(T Φ Tᵀ, T Γ, T Q_d Tᵀ) at this heading."""
-        T = self._eye.copy()
-        T[np.ix_(self._xy, self._xy)] = heading_rotation(heading_rad)
-        g = self.gains
-        return T @ g.model.Phi @ T.T, T @ g.model.Gamma, T @ g.kalman.Qd @ T.T
+    def _predicted(self, x: np.ndarray, R: np.ndarray, du: np.ndarray) -> np.ndarray:
+        """T (Φ Tᵀ x + Γ du): the model step in the heading frame, X and Y turned by R."""
+        x = x.copy()
+        x[self._xy] = R.T @ x[self._xy]
+        x = self.gains.model.Phi @ x + self.gains.model.Gamma @ du
+        x[self._xy] = R @ x[self._xy]
+        return x
 
     def _tick_of(self, time_s: float) -> _Tick:
         """The waiting tick a capture time belongs to: the latest one at or before it (half

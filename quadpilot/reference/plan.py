@@ -9,9 +9,10 @@ Phases, in flight time t (s since the estimate started):
   T = 15/8 · |z₀ − g_Z| / climb rate keeps the climb within the rate.
 - TRAJECTORY: the trajectory at its own time t − T: its clock starts where
   the take-off ends, at the point it was anchored to.
-- LANDING (from ``land(t)`` on): from the target where it stood, straight down
-  along the same smoothstep at the descent rate to ``TOUCHDOWN_PUSH_M`` below
-  the ground, so the vehicle is pressed onto it and the touchdown is certain.
+- LANDING (from ``land(t)`` on): from where the vehicle can stop (the
+  shaper's stopping point, given by the autopilot) straight down along the
+  same smoothstep at the descent rate to ``TOUCHDOWN_PUSH_M`` below the
+  ground, so the vehicle is pressed onto it and the touchdown is certain.
 
 Heading: the start heading during the take-off, the trajectory's own
 (``reference.heading``) after it, and the last one while landing; where the
@@ -143,13 +144,15 @@ class FlightPlan:
         descent = self._landing[0]
         return descent.t0_s + descent.duration_s
 
-    def land(self, t_s: float) -> None:
-        """Start the descent at flight time ``t_s`` from the target there."""
+    def land(self, t_s: float, above_ned_m=None) -> None:
+        """Start the descent at flight time ``t_s``, above ``above_ned_m`` (default: the
+        target there; a moving vehicle's stopping point spares it a turn back)."""
         if not self.can_land:
             raise ValueError("a flight that started in the air has no ground to land on")
         if self._landing is not None:
             return
-        where = self.target(t_s).position_ned_m
+        where = np.array(self.target(t_s).position_ned_m if above_ned_m is None
+                         else above_ned_m, float)  # fmt: skip
         ground_z = self.ground_ned_m[2] + TOUCHDOWN_PUSH_M
         descent = _Vertical(t_s, float(where[2]), ground_z, self.takeoff.descent_rate_m_s)
         self._landing = (descent, where)

@@ -173,6 +173,16 @@ class _Axis:
         self._last = (p_t, v_t, a_t)
         return p_t + self.offset
 
+    def stopping_point(self) -> np.ndarray:
+        """A target ahead of the shaped value that it reaches without turning back: |v|/ω
+        along v in the critically damped linear range (ω = 2 k_p; closer, its response
+        overshoots), or the braking distance |v|²/2a if that is farther."""
+        p_t, v_t, _ = self._last
+        v = v_t + self.offset_rate
+        speed = float(np.linalg.norm(v))
+        ahead_s = max(1.0 / (2.0 * self.k_p), speed / (2.0 * self.accel_max))
+        return p_t + self.offset + v * ahead_s
+
 
 class ReferenceShaper:
     """Runtime state of the shaped reference: position (NED) and heading, started at rest
@@ -197,3 +207,8 @@ class ReferenceShaper:
         vertical = self._vertical.step(p[2:], v[2:], a[2:])
         heading = self._heading.step(np.array([yaw_rad]), np.array([yaw_rate_rad_s]), np.zeros(1))
         return np.concatenate([horizontal, vertical]), float(heading[0])
+
+    def stopping_point_ned_m(self) -> np.ndarray:
+        """Where the shaped position comes to rest braking at its limits (after a shape)."""
+        return np.concatenate([self._horizontal.stopping_point(),
+                               self._vertical.stopping_point()])  # fmt: skip
