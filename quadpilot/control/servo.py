@@ -49,10 +49,10 @@ class ServoLaw:
         p, m = len(gains.tracked_names), len(gains.input_names)
         self.limits = gains.servo.input_limits
         self._trim_u = gains.trim_u
-        self._rows = np.array(gains.tracked_rows)
+        self._rows = _as_slice(gains.tracked_rows)  # I_r
         self._trim_tracked = gains.trim_state[self._rows]
-        self._xy = [gains.state_row["X"], gains.state_row["Y"]]  # in the state
-        self._xy_tracked = [gains.tracked_names.index("X"), gains.tracked_names.index("Y")]
+        self._xy = _as_slice([gains.state_row["X"], gains.state_row["Y"]])  # in the state
+        self._xy_tracked = _as_slice([gains.tracked_names.index(n) for n in ("X", "Y")])
         self._psi = gains.state_row["psi"] if "psi" in gains.tracked_names else None
         self._Kx = gains.servo.Kx
         KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
@@ -83,12 +83,12 @@ class ServoLaw:
         the integrators it may."""
         T = heading_rotation(heading_rad)
         z = np.array(x_dev, float)
-        z[self._rows] -= np.asarray(reference_abs, float) - self._trim_tracked
+        z[self._rows] -= reference_abs - self._trim_tracked
         if self._psi is not None:
             z[self._psi] = math.remainder(z[self._psi], 2.0 * math.pi)
         z[self._xy] = T.T @ z[self._xy]
         e = self._e.copy()  # to the heading frame: each row's X, Y pair turned by −ψ
-        e[:, self._xy_tracked] = self._e[:, self._xy_tracked] @ T
+        e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T
         du = -(self._Kx @ z + self._K_e @ e.ravel())
         u = self._trim_u + np.clip(du, -self.limits, self.limits)
         side = (du > self.limits).astype(float) - (du < -self.limits)  # +1 / -1: clipped high / low
@@ -99,12 +99,23 @@ class ServoLaw:
             return u
         # e_II += dt e_I (the old e_I), e_I += dt (r − I_r x̂); a step that would push the
         # input its integrator drives further into a limit holds
-        step = self._dt_s * np.vstack([-z[self._rows], e[0]])
+        step = np.empty_like(e)
+        step[0], step[1] = z[self._rows], e[0]
+        step[0] *= -1.0
+        step *= self._dt_s
         step[-self._K_drive * step * side[self.drives] > 0.0] = 0.0
         e += step
-        self._e[:] = e
-        self._e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T.T
+        e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T.T
+        self._e = e
         return u
+
+
+def _as_slice(indices) -> slice | np.ndarray:
+    """Contiguous indices as a slice (a view, cheaper than a gather), else an array."""
+    indices = list(indices)
+    if indices == list(range(indices[0], indices[0] + len(indices))):
+        return slice(indices[0], indices[0] + len(indices))
+    return np.array(indices)
 
 
 def _driven_inputs(K: np.ndarray, limits: np.ndarray) -> np.ndarray:

@@ -83,7 +83,10 @@ class StateEstimator:
         self._trim_x = gains.trim_state
         self._trim_u = gains.trim_u
         self._position_rows = [gains.state_row[n] for n in ("X", "Y", "Z")]
-        self._xy = [gains.state_row["X"], gains.state_row["Y"]]
+        x_row = gains.state_row["X"]
+        if gains.state_row["Y"] != x_row + 1:
+            raise ValueError("the design's states must list Y right after X")
+        self._xy = slice(x_row, x_row + 2)  # the pair the heading turns
         self._trim_position = self._trim_x[self._position_rows]
         self._out_row = gains.output_row
         self._out_state = {
@@ -195,7 +198,7 @@ class StateEstimator:
             self._update_due = None
         if self._predict_due is not None:
             T = self._eye.copy()
-            T[np.ix_(self._xy, self._xy)] = self._predict_due
+            T[self._xy, self._xy] = self._predict_due
             g = self.gains
             self.kf.F, self.kf.B = T @ g.model.Phi @ T.T, T @ g.model.Gamma
             self.kf.Q = T @ g.kalman.Qd @ T.T
