@@ -72,8 +72,14 @@ class FlightData:
 
     @property
     def metrics_source(self) -> str:
-        """TRUTH if the log has the simulator's state for every measured name, else VISION."""
-        return TRUTH if all(f"truth_{n}" in self.columns for n in MEASURED) else VISION
+        """TRUTH if the log has the simulator's state for every measured name on every
+        tracked tick, else VISION."""
+        tracked = self.state == TRACKING
+        names = [f"truth_{n}" for n in MEASURED]
+        if not all(name in self.columns for name in names):
+            return VISION
+        have = all(np.isfinite(self.columns[name][tracked]).all() for name in names)
+        return TRUTH if have else VISION
 
     def metrics(self, settle_s: float = DEFAULT_SETTLE_S) -> TrackingMetrics:
         """Metrics over the tracked ticks, from ``metrics_source`` (module docstring)."""

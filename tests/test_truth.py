@@ -79,14 +79,19 @@ def _log(tmp_path, truth: bool):
     for k in range(600):
         row = dict.fromkeys(names, 0.0)
         row.update(t_s=k * 0.01, state="tracking", meas_X=0.004, tick_us=1.0)
-        if truth:
+        if truth == "empty":  # a log with the columns from a vehicle that sends no truth
+            row.update({f"truth_{n}": None for n in MEASURED})
+        elif truth:
             row.update({f"truth_{n}": 0.0 for n in MEASURED}, truth_X=0.001)
         writer.write([row[n] for n in names])
     writer.close()
     return read_flight_log(str(path))
 
 
-@pytest.mark.parametrize("truth, source, error_m", [(True, TRUTH, 0.001), (False, VISION, 0.004)])
+@pytest.mark.parametrize(
+    "truth, source, error_m",
+    [(True, TRUTH, 0.001), (False, VISION, 0.004), ("empty", VISION, 0.004)],
+)
 def test_a_log_measures_from_the_truth_when_it_has_it(tmp_path, truth, source, error_m):
     data = _log(tmp_path, truth)
     assert data.metrics_source == source
