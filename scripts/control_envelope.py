@@ -256,7 +256,10 @@ def main(argv: list[str] | None = None) -> int:
             f"Default spiral, {SPIRAL_S:g} s, steady rms (mm); vision "
             "position and velocity late by the latency, stamped with their capture time; "
             "compensated: fused at a horizon the latency behind now, the estimate brought to "
-            "now through the inputs; not compensated: fused on arrival.",
+            "now through the inputs; not compensated: fused on arrival.  Over MAVLink, "
+            "against the lockstep SITL delaying its vision by VIS_LATENCY_MS with the "
+            "messages' own stamps and measured from its TRUTH message, the default design "
+            "gives the same figures (tests/test_latency_sitl.py).",
             latency_table,
         ),
         (

@@ -164,14 +164,6 @@ class Autopilot:
         """Flight time of the latest step (s since the estimate started)."""
         return self._t_s
 
-    @property
-    def trajectory(self) -> Trajectory | None:
-        """The trajectory flown (None until the estimate starts, for a spec string)."""
-        if self.plan is not None:
-            return self.plan.trajectory
-        spec = self._trajectory_spec
-        return spec if isinstance(spec, Trajectory) else None
-
     def flight_time_s(self, step_time_s: float) -> float:
         """A step time (e.g. the vehicle's clock) as flight time; 0 before the start."""
         return 0.0 if self.t0_s is None else step_time_s - self.t0_s

@@ -190,7 +190,6 @@ class ReferenceShaper:
 
     def __init__(self, limits: ReferenceLimits, dt_s: float, position_ned_m, yaw_rad: float):
         p, lim = np.asarray(position_ned_m, float), limits
-        self.limits = limits
         self._horizontal = _Axis(p[:2], lim.horizontal_speed_m_s, lim.horizontal_accel_m_s2,
                                  POSITION_GAIN_1_S, dt_s)  # fmt: skip
         self._vertical = _Axis(p[2:], lim.vertical_speed_m_s, lim.vertical_accel_m_s2,
