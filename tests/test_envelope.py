@@ -163,7 +163,7 @@ def test_uncompensated_latency_degrades_then_diverges(latency):
     assert not latency[100, False].tracked_to_end  # the supervisor's box lands it
 
 
-@pytest.mark.parametrize("design", ["attitude-2int", "direct-2int-paper"])
+@pytest.mark.parametrize("design", ["attitude-2int", "direct-2int-paper", "attitude-2int-heading"])
 def test_compensation_keeps_the_11_state_designs_at_100_ms(fly, north, design):
     record = fly(design, vision_latency_s=0.1)
     rms = record.metrics().steady_rms_error_m

@@ -346,7 +346,7 @@ class Autopilot:
             self._reference, self._shaped = target.position_ned_m, shaped_ned_m
 
     def _heading_rad(self) -> float:
-        if self._psi_row is not None:
+        if self._psi_row is not None and self.state != FlightState.STARTING:
             return float(self.estimator.x_dev[self._psi_row] + self.gains.trim_of("psi"))
         return self._latest.get("psi", 0.0)
 

@@ -94,6 +94,7 @@ class StateEstimator:
             for name, i in self._out_row.items()
         }
         self.kf = KalmanFilter(dim_x=n, dim_z=len(gains.output_names), dim_u=m)
+        self.kf.x = np.zeros(n)  # a flat state, as reset leaves it (filterpy's is a column)
         self.kf.F = gains.model.Phi.copy()
         self.kf.B = gains.model.Gamma.copy()
         self.kf.Q = gains.kalman.Qd.copy()
