@@ -37,7 +37,9 @@ VISION_SPEED_ESTIMATE (NED m/s), ODOMETRY (frame_id LOCAL_NED, ardupilot
 LOCAL_FRD; child BODY_FRD: position NED, q w-first, velocity body FRD, rates)
 at 50 Hz, delayed by VIS_LATENCY_MS and dropped by VIS_DROP_PCT.  Timestamps
 count simulated time since the last boot.  All sensor values may carry
-Gaussian noise (NOISE_*; ``--noise paper``).  In real time px4 sends
+Gaussian noise (NOISE_*; ``--noise paper``).  DEBUG_FLOAT_ARRAY "TRUTH" at
+the ATTITUDE rate, just before it, from the flight controller: the model's
+true X Y Z u v w φ θ ψ P Q R, for metrics only (sitl/truth.py).  In real time px4 sends
 ATTITUDE on its estimator's 4 ms grid (8 / 12 / 16 ms at 100 Hz); lockstep
 and fast ticks are exact.
 

@@ -60,6 +60,7 @@ from sitl.setpoints import BadSetpoint, from_actuator_control_target, from_attit
 from sitl.streams import BY_NAME as STREAMS_BY_NAME
 from sitl.telemetry import Telemetry
 from sitl.transport import Transport
+from sitl.truth import truth_message
 from sitl.vehicle import Vehicle
 from sitl.wire import mavlink
 
@@ -301,6 +302,8 @@ class SitlServer:
         realtime = self.config.clock == "realtime"
         for stream, stamp_s in self.scheduler.take_due(self.step, self.t_s, realtime):
             tick = tick or stream.name == "ATTITUDE"
+            if stream.name == "ATTITUDE":  # the tick's ground truth, just before it
+                self._send(truth_message(self.t_s, self.vehicle))
             if stream.attitude:
                 msg = getattr(self.telemetry, "_" + stream.name.lower())(self.t_s, stamp_s)
             else:

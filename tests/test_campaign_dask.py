@@ -19,7 +19,7 @@ import pytest
 
 from quadpilot.campaign.cases import simulate_command
 from quadpilot.campaign.designs import resolve_designs
-from quadpilot.campaign.spec import FACTORS, SCALAR_METRICS, load_spec
+from quadpilot.campaign.spec import FACTORS, PER_INPUT_METRICS, SCALAR_METRICS, load_spec
 from quadpilot.campaign.summary import passes, severity
 from quadpilot.cli import main
 from quadpilot.model.airframe import load_airframe
@@ -68,7 +68,7 @@ def table(out: Path) -> list[dict]:
 
 def metrics_of(row: dict) -> dict:
     return {m: row[m] for m in SCALAR_METRICS} | {
-        "max_input": [row[f"max_input_{i}"] for i in range(4)]
+        m: [row[f"{m}_{i}"] for i in range(4)] for m in PER_INPUT_METRICS
     }
 
 

@@ -17,6 +17,7 @@ from quadpilot.model.trim import hover_trim
 from sitl.config import SitlConfig
 from sitl.personalities import ardupilot as ap
 from sitl.testing import fetch_params, fly_lockstep, from_fc, running_sitl, set_rates, statustexts
+from sitl.truth import is_truth
 from sitl.wire import mavlink as M
 
 START_Z_M = -1.0
@@ -103,7 +104,8 @@ def test_only_what_is_asked_is_streamed():
         quiet = client.receive(1.0) + client.receive(0.5)
         set_rates(client, {M.MAVLINK_MSG_ID_ATTITUDE: 100.0})
         msgs = fly_lockstep(client, lambda t: _att7(thrust=0.0), 1.0)
-    fc_kinds = {m.get_type() for m in quiet + msgs if from_fc(m)}
+    # the simulator's ground truth (sitl/truth.py) is no stream of the stack's
+    fc_kinds = {m.get_type() for m in quiet + msgs if from_fc(m) and not is_truth(m)}
     assert fc_kinds <= {"HEARTBEAT", "ATTITUDE", "TIMESYNC", "COMMAND_ACK", "STATUSTEXT"}
     assert "ATTITUDE" in fc_kinds and "ATTITUDE" not in {m.get_type() for m in quiet}
 

@@ -18,8 +18,8 @@ that go with a state (land, stop sending).  States:
 * DONE — nothing more to do (landed, lost, disarmed or taken over by someone else).
 
 Loss of control while flying — tilt beyond ``max_tilt_rad``, a body rate
-beyond ``max_rate_rad_s``, inputs saturated without a break for
-``max_saturated_s`` — lands; so does an estimate outside the box.  A vehicle
+beyond ``max_rate_rad_s``, a lift or tilt input (not yaw) saturated without a
+break for ``max_saturated_s`` — lands; so does an estimate outside the box.  A vehicle
 that someone else disarms, or moves out of the setpoint mode, is theirs: we
 stop (DONE) and do not fight them.
 """
@@ -52,8 +52,10 @@ class SupervisorLimits:
     attitude_timeout_s: float = 0.5  # wall seconds
     box_half_m: float = 20.0  # the estimate's farthest offset from the start, any axis
     max_tilt_rad: float = math.radians(60.0)  # measured; the servo's own limit is far below
-    max_rate_rad_s: float = math.radians(400.0)  # measured body rate, any axis
-    max_saturated_s: float = 2.0  # an input at its limit on every tick for this long
+    # measured body rate, any axis: the default design peaks near 420 °/s under the
+    # paper's noise with 100 ms of compensated vision latency and still tracks
+    max_rate_rad_s: float = math.radians(600.0)
+    max_saturated_s: float = 2.0  # a lift or tilt input at its limit every tick this long
     resume_s: float = 2.0  # an ATTITUDE stream back within this (vehicle time) resumes
     heartbeat_timeout_s: float = 5.0  # wall seconds without the vehicle's heartbeat: lost
 
@@ -73,7 +75,7 @@ class Health:
     armed: bool  # what the vehicle's latest heartbeat says
     tilt_rad: float = 0.0  # measured: the angle of body z from the vertical
     rate_rad_s: float = 0.0  # measured: the largest body rate magnitude on any axis
-    saturated_s: float = 0.0  # how long an input has been at its limit on every tick
+    saturated_s: float = 0.0  # how long a lift or tilt input has been at its limit every tick
     in_setpoint_mode: bool = True  # the heartbeat shows the mode that flies our setpoints
     heartbeat_age_s: float = 0.0  # wall seconds since the vehicle's last heartbeat
 

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 
 from quadpilot.metrics import TrackingMetrics
 
-from .spec import FACTORS
+from .spec import FACTORS, PER_INPUT_METRICS
 
 FORMATS = ("parquet", "csv")
 INPUT_COUNT = 4  # max_input has one value per input; both interfaces have four
@@ -32,11 +32,11 @@ _ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string()}
 
 
 def metric_columns(metrics: tuple[str, ...]) -> list[str]:
-    """Column names of the kept metrics: max_input becomes max_input_0 … max_input_3."""
+    """Column names of the kept metrics: a per-input one becomes NAME_0 … NAME_3."""
     out = []
     for name in metrics:
-        if name == "max_input":
-            out += [f"max_input_{i}" for i in range(INPUT_COUNT)]
+        if name in PER_INPUT_METRICS:
+            out += [f"{name}_{i}" for i in range(INPUT_COUNT)]
         else:
             out.append(name)
     return out
@@ -47,9 +47,9 @@ def metric_values(m: TrackingMetrics | None, metrics: tuple[str, ...]) -> dict:
     row = dict.fromkeys(metric_columns(metrics))
     for name in metrics if m is not None else ():
         value = getattr(m, name)
-        if name == "max_input":
+        if name in PER_INPUT_METRICS:
             if value is not None:
-                row.update({f"max_input_{i}": v for i, v in enumerate(value)})
+                row.update({f"{name}_{i}": v for i, v in enumerate(value)})
         else:
             row[name] = value
     return row

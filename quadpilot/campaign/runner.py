@@ -34,7 +34,7 @@ def flight_arguments(factors: dict, gains: Gains, airframe: Airframe) -> dict:
     if factors["noise"] == "paper":
         noise = NoiseSettings.paper(gains, factors["seed"], factors["gust_scale"])
     return {
-        "trajectory": parse_trajectory(factors["trajectory"], gains.trim_x[S.POS]),
+        "trajectory": factors["trajectory"],  # anchored at the start, as simulate does
         "duration_s": factors["duration_s"],
         "airframe": airframe.scaled(mass=factors["mass_scale"], inertia=factors["inertia_scale"]),
         "noise": noise,

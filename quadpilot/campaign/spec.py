@@ -126,7 +126,11 @@ NOT_YET = {
 }
 RANDOM_KINDS = ("uniform", "integers", "choice")
 METRICS = tuple(f.name for f in dataclasses.fields(TrackingMetrics))
-SCALAR_METRICS = tuple(m for m in METRICS if m != "max_input")
+# Metrics with one value per input channel (tables give them a column each).
+PER_INPUT_METRICS = frozenset(
+    f.name for f in dataclasses.fields(TrackingMetrics) if "tuple" in str(f.type)
+)
+SCALAR_METRICS = tuple(m for m in METRICS if m not in PER_INPUT_METRICS)
 DESIGN_OPTIONS = ("interface", "integrators", "heading", "model", "loop_rate_hz")
 DEFAULT_WORST = 5
 
