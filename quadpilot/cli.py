@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "preflight": "quadpilot.commands.preflight",
     "demo": "quadpilot.commands.demo",
     "report": "quadpilot.commands.report",
+    "identify": "quadpilot.commands.identify",
     "campaign": "quadpilot.commands.campaign",
 }
 

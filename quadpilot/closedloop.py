@@ -36,6 +36,8 @@ from quadpilot.measurement import ATTITUDE, KIND_OF, Measurement
 from quadpilot.metrics import DEFAULT_SETTLE_S, TrackingMetrics, vehicle_metrics
 from quadpilot.model import state as S
 from quadpilot.model.airframe import Airframe
+from quadpilot.model.fc_loop import FcLoop
+from quadpilot.model.flight_controller import FlightController
 from quadpilot.model.frames import rotation_ned_frd
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S, Plant, ground_contact
 from quadpilot.reference.base import Trajectory
@@ -177,9 +179,11 @@ def simulate_closed_loop(
     reference_limits: ReferenceLimits | None = None,
     vision_latency_s: float = 0.0,
     latency_compensation: bool = True,
+    fc_loop: FcLoop | None = None,
 ) -> FlightRecord:
     """Fly ``trajectory`` for ``duration_s`` of trajectory time with the design in
-    ``gains`` on the nonlinear ``airframe``.
+    ``gains`` on the nonlinear ``airframe`` (attitude interface: through
+    ``fc_loop``, default the airframe's emulated loop).
 
     The vehicle starts at trim (``start="hover"``) or resting on the ground
     (``"ground"``: Z = 0, the flight takes off by ``takeoff`` first and lands
@@ -193,7 +197,8 @@ def simulate_closed_loop(
         raise ValueError(f"start {start!r}: expected one of {', '.join(STARTS)}")
     if not (math.isfinite(vision_latency_s) and vision_latency_s >= 0):
         raise ValueError(f"vision latency {vision_latency_s!r} s: must be >= 0")
-    plant = Plant.from_airframe(airframe)
+    plant = Plant.from_airframe(airframe, fc_loop)
+    fc = FlightController(plant)
     dt = gains.dt_s
     rng = np.random.default_rng(noise.seed if noise else 0)
     x = gains.trim_x.copy()
@@ -246,7 +251,7 @@ def simulate_closed_loop(
         ):  # fmt: skip
             rows[name].append(value)
         d = None if gust_std is None else rng.normal(0.0, gust_std)
-        x = plant.advance(gains.interface, x, decision.u, dt, physics_dt_s, disturbance=d)
+        x = fc.advance(x, gains.interface, decision.u, dt, physics_dt_s, disturbance=d)
         if start == "ground":
             ground_contact(x)
     return FlightRecord(

@@ -44,7 +44,7 @@ def design_specs(
     Heading designs have two integrators; the paper's model is designed only
     for an interface whose default model is another, and without heading.
     """
-    from quadpilot.design.pipeline import DESIGN_MODEL
+    from quadpilot.design.names import DESIGN_MODEL
 
     interfaces = ("direct", "attitude") if interface == "all" else (interface,)
     ints = (0, 1, 2) if integrators == "all" else (int(integrators),)

@@ -92,7 +92,10 @@ class KalmanGains:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Provenance:
-    """What made the design: airframe, weights, noise model, poles, library versions."""
+    """What made the design: airframe, weights, noise model, poles, library versions;
+    the design's name, the flight-controller loop it was linearized through, its
+    stability margins at the plant input (quadpilot.design.margins) and a digest of
+    everything that went into it (unchanged digest: the same design)."""
 
     airframe_name: str
     airframe_hash: str
@@ -100,6 +103,10 @@ class Provenance:
     noise: dict
     poles: dict[str, list[complex]]
     versions: dict[str, str]
+    design_name: str = ""
+    fc_loop: dict = dataclasses.field(default_factory=dict)
+    margins: dict = dataclasses.field(default_factory=dict)
+    digest: str = ""
 
 
 # On-disk matrix name -> (group, field, shape symbols): n states, m inputs, p outputs,
@@ -226,6 +233,9 @@ class Gains:
             "noise": p.noise,
             "poles": {k: [[z.real, z.imag] for z in v] for k, v in p.poles.items()},
             "versions": p.versions,
+            "design": {"name": p.design_name, "digest": p.digest},
+            "fc_loop": p.fc_loop,
+            "margins": p.margins,
             "matrices": {k: v.tolist() for k, v in self.matrices().items()},
         }
         return json.dumps(doc, indent=1, sort_keys=False) + "\n"
@@ -366,8 +376,12 @@ def load_gains(path: str | Path, *, airframe_hash: str | None = None, force: boo
             noise=dict(doc["noise"]),
             poles={k: [complex(a, b) for a, b in v] for k, v in doc["poles"].items()},
             versions=dict(doc["versions"]),
+            design_name=str(doc.get("design", {}).get("name", "")),
+            fc_loop=dict(doc.get("fc_loop", {})),
+            margins=dict(doc.get("margins", {})),
+            digest=str(doc.get("design", {}).get("digest", "")),
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         _fail(path, f"missing or malformed field: {exc}")
     if fields["interface"] not in INTERFACES:
         _fail(path, f"interface = {fields['interface']!r}, expected direct or attitude")

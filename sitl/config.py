@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from quadpilot.model.airframe import AirframeError, load_airframe
+from quadpilot.model.fc_loop import FcLoopError, resolve_fc_loop
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S
 from sitl.personalities import PERSONALITIES
 from sitl.sensors import NOISE_PRESETS, WIND_PRESETS
@@ -44,6 +46,8 @@ class SitlConfig:
     duration_s: float | None = None  # stop after this much simulated time
     system_id: int = 1
     component_id: int = 1
+    # The attitude loop: a built-in name or an FC-loop file; None: the personality's.
+    fc_loop: str | None = None
 
     def __post_init__(self):
         _choice("clock", self.clock, CLOCKS)
@@ -67,6 +71,18 @@ class SitlConfig:
             math.isfinite(self.duration_s) and self.duration_s > 0
         ):
             raise ConfigError(f"duration {self.duration_s!r} s: must be > 0")
+        try:
+            fc = resolve_fc_loop(
+                self.fc_loop or PERSONALITIES[self.personality].fc_loop,
+                load_airframe(self.airframe_path),
+            )
+        except (FcLoopError, AirframeError) as exc:
+            raise ConfigError(str(exc)) from None
+        if fc.structure != "emulated" and self.physics_dt_s * fc.loop_rate_hz > 1.0 + 1e-9:
+            raise ConfigError(
+                f"physics dt {self.physics_dt_s * 1e3:g} ms: the {fc.name} FC loop runs at "
+                f"{fc.loop_rate_hz:g} Hz, so at most {1e3 / fc.loop_rate_hz:g} ms"
+            )
         for name, value in (("system id", self.system_id), ("component id", self.component_id)):
             if not 1 <= value <= 255:
                 raise ConfigError(f"{name} {value}: must be in 1..255")

@@ -153,6 +153,8 @@ class Personality:
     land_disarm_delay_s: Callable[[Mapping[str, float]], float] = _no_delay
     # Seconds after arming on the ground before the motors give thrust (spool-up).
     spool_up_s: Callable[[Mapping[str, float]], float] = _no_delay
+    # The attitude loop it flies SET_ATTITUDE_TARGET with (quadpilot.model.fc_loop built-in).
+    fc_loop: str = "emulated"
 
     def mode_by_name(self, name: str) -> Mode | None:
         return next((m for m in self.modes if m.name == name), None)

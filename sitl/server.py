@@ -44,6 +44,7 @@ import numpy as np
 from quadpilot.link.wire import param_id
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
+from quadpilot.model.fc_loop import resolve_fc_loop
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
 from sitl.badinput import BadInputCounter
@@ -95,7 +96,9 @@ class SitlServer:
     def __init__(self, config: SitlConfig):
         self.config = config
         p = self.personality = PERSONALITIES[config.personality]
-        self.plant = Plant.from_airframe(load_airframe(config.airframe_path))
+        airframe = load_airframe(config.airframe_path)
+        fc_loop = resolve_fc_loop(config.fc_loop or p.fc_loop, airframe)
+        self.plant = Plant.from_airframe(airframe, fc_loop)
         trim = hover_trim(self.plant, "attitude")
         defaults = {s.name: s.default for s in p.params}
         fill = {p.hover_param: trim.u[3]} if math.isnan(defaults[p.hover_param]) else {}

@@ -8,11 +8,12 @@ with group_mlx 0: controls[0..3] = pitch, roll, yaw, collective in units of
 Attitude interface, SET_ATTITUDE_TARGET (type_mask bits: 1 roll rate, 2 pitch
 rate, 4 yaw rate ignored, 64 thrust ignored, 128 attitude ignored):
 
-* attitude (bit 128 clear): roll and pitch from the quaternion q (w-first,
-  FRD→NED); yaw rate = body_yaw_rate when bit 4 is clear, otherwise the
-  quaternion's yaw is tracked by ``yaw_rate = k_angle * wrap(yaw_sp - yaw)``
-  with the airframe's angle gain (the model's input is [roll, pitch,
-  yaw_rate, thrust]);
+* attitude (bit 128 clear): roll, pitch and yaw from the quaternion q
+  (w-first, FRD→NED), body_yaw_rate when bit 4 is clear; the flight
+  controller's loop (``quadpilot.model.fc_loop``) decides what it does with
+  them (the emulated loop flies body_yaw_rate, or tracks the quaternion's yaw
+  with its angle gain when bit 4 is set; ArduPilot and PX4 track the
+  quaternion's yaw, PX4 with body_yaw_rate as feed-forward);
 * rates (bit 128 set, bits 1 2 4 clear): [p, q, r, thrust] body rates.
 
 Thrust is normalized 0..1 of the airframe's maximum; bit 64 keeps the last
@@ -29,6 +30,20 @@ import math
 import numpy as np
 
 from quadpilot.model.airframe import RPM_TO_RAD_S
+from quadpilot.model.fc_kernel import (
+    MODE_ATTITUDE,
+    MODE_ATTITUDE_YAW_RATE,
+    MODE_RATES,
+    SETPOINT_SIZE,
+    SP_MODE,
+    SP_P,
+    SP_PITCH,
+    SP_Q,
+    SP_R,
+    SP_ROLL,
+    SP_THRUST,
+    SP_YAW,
+)
 from quadpilot.model.frames import euler_from_quaternion
 
 DIRECT_UNIT_RPM = 1000.0
@@ -49,15 +64,34 @@ class BadSetpoint(ValueError):
 class Setpoint:
     """A checked setpoint: the model interface and its four inputs.
 
-    For an attitude setpoint with a yaw *angle*, ``yaw_rad`` is set and
-    ``values[2]`` is filled in by the vehicle from the current yaw.
-    ``keep_thrust`` means "use the previous thrust".
+    Attitude: values = (roll, pitch, body_yaw_rate, thrust); ``q_yaw_rad`` is
+    the quaternion's yaw, and ``yaw_rad`` the same when the yaw rate is
+    ignored (bit 4: values[2] is then 0).  ``keep_thrust`` means "use the
+    previous thrust".
     """
 
     interface: str  # "direct" | "attitude" | "rates"
     values: tuple[float, float, float, float]
     yaw_rad: float | None = None
     keep_thrust: bool = False
+    q_yaw_rad: float = 0.0
+
+    def fc_setpoint(self, thrust: float) -> np.ndarray:
+        """The flight controller's setpoint (``quadpilot.model.fc_kernel.SP_*``) with
+        this thrust."""
+        sp = np.zeros(SETPOINT_SIZE)
+        sp[SP_THRUST] = thrust
+        if self.interface == "rates":
+            sp[SP_P], sp[SP_Q], sp[SP_R] = self.values[:3]
+            sp[SP_MODE] = MODE_RATES
+            return sp
+        sp[SP_ROLL], sp[SP_PITCH], sp[SP_YAW] = self.values[0], self.values[1], self.q_yaw_rad
+        if self.yaw_rad is None:
+            sp[SP_R] = self.values[2]
+            sp[SP_MODE] = MODE_ATTITUDE_YAW_RATE
+        else:
+            sp[SP_MODE] = MODE_ATTITUDE
+        return sp
 
 
 def _finite(name: str, values) -> None:
@@ -102,10 +136,13 @@ def from_attitude_target(msg) -> Setpoint:
     roll, pitch, yaw = euler_from_quaternion(np.array(q, float))
     if mask & IGNORE_YAW_RATE:
         return Setpoint(
-            "attitude", (roll, pitch, 0.0, thrust), yaw_rad=yaw, keep_thrust=keep_thrust
-        )
+            "attitude", (roll, pitch, 0.0, thrust), yaw_rad=yaw, keep_thrust=keep_thrust,
+            q_yaw_rad=yaw,
+        )  # fmt: skip
     _check_rates(rates[2:])
-    return Setpoint("attitude", (roll, pitch, rates[2], thrust), keep_thrust=keep_thrust)
+    return Setpoint(
+        "attitude", (roll, pitch, rates[2], thrust), keep_thrust=keep_thrust, q_yaw_rad=yaw
+    )
 
 
 def _check_rates(rates) -> None:

@@ -23,6 +23,7 @@ import struct
 import numpy as np
 
 from quadpilot.model import state as S
+from quadpilot.model.fc_kernel import SP_THRUST
 from quadpilot.model.frames import quaternion_from_euler
 from sitl import battery as B
 from sitl.streams import MSG_ID_CURRENT_EVENT_SEQUENCE, MSG_ID_LINK_NODE_STATUS
@@ -73,8 +74,8 @@ class Telemetry:
         interface, u = self.vehicle.last_input
         if not self.vehicle.armed:
             return 0.0
-        if interface != "direct":
-            return float(u[3])
+        if interface != "direct":  # the flight controller's setpoint
+            return float(u[SP_THRUST])
         ratio = float(np.mean(self.vehicle.x[S.ETA])) / self.hover_eta_rad_s
         return float(np.clip(self.vehicle.hover_thrust * ratio**2, 0.0, 1.0))
 

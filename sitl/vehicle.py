@@ -20,6 +20,12 @@ personality's ``texts``.
 Thrust: normalized thrust, or (ArduPilot, GUID_OPTIONS bit 3 clear) a climb
 rate flown by a vertical-speed P loop on top of the attitude loop.
 
+Attitude loop: every non-direct input goes to the flight controller's loop
+(``quadpilot.model.flight_controller``; the loop is the plant's ``fc_loop``,
+by default the personality's, ``Personality.fc_loop``) as a setpoint off the
+wire, with the loop's latency; the supervisor's own level holds go the same
+way, at the current heading.
+
 Ground: the ground is the plane Z = 0.  A vehicle at or below it and not
 climbing is put on it: Z = 0, at rest, upright, heading kept.
 """
@@ -32,7 +38,15 @@ import numpy as np
 
 from quadpilot.model import state as S
 from quadpilot.model.airframe import GRAVITY_M_S2
-from quadpilot.model.frames import rotation_ned_frd, wrap_pi
+from quadpilot.model.fc_kernel import (
+    MODE_ATTITUDE_YAW_RATE,
+    SETPOINT_SIZE,
+    SP_MODE,
+    SP_THRUST,
+    SP_YAW,
+)
+from quadpilot.model.flight_controller import FlightController
+from quadpilot.model.frames import rotation_ned_frd
 from quadpilot.model.plant import Plant
 from sitl.params import ParamStore
 from sitl.personality import LossAction, Mode, Personality
@@ -80,6 +94,8 @@ class Vehicle:
         self._hold_z_m = float(self.x[S.Z])  # altitude reference, NED m
         self._hold_t_s = 0.0  # when it was last moved
         self._stop_u = plant.direct.pilot_commands(np.zeros(S.N_ROTORS))
+        self.fc = FlightController(plant)
+        # ("direct", pilot commands) or ("fc", the flight controller's setpoint).
         self.last_input: tuple[str, np.ndarray] = ("direct", self._stop_u)
         self.last_disturbance: np.ndarray | None = None
         self.events: list[tuple[str, str]] = []  # (severity, text), drained by the server
@@ -194,10 +210,10 @@ class Vehicle:
                 self._lose_setpoints(timeout_s, t_s)
                 return self.control_input(t_s)
             if self._stale or self._fallback is not None:
-                return "attitude", self._level(self._track_climb(0.0, t_s))
+                return "fc", self._level(self._track_climb(0.0, t_s))
             if self.setpoint is not None:
                 return self._fly(self.setpoint, t_s)
-            return "attitude", self._level(climb_accel_m_s2=0.0)
+            return "fc", self._level(climb_accel_m_s2=0.0)
         if behaviour == "hold":
             loss = self._loss
             delay_param = None if loss is None else loss.land_after_param
@@ -208,7 +224,7 @@ class Vehicle:
                 self._loss = loss
                 self.events.append(("critical", f"failsafe hold {delay_s:g} s: {self.mode.name}"))
                 return self.control_input(t_s)
-            return "attitude", self._level(self._track_climb(0.0, t_s))
+            return "fc", self._level(self._track_climb(0.0, t_s))
         # land
         if self.on_ground:
             if self._touchdown_s is None:
@@ -223,7 +239,7 @@ class Vehicle:
         p = self.personality
         land_speed_m_s = self.params[p.land_speed_param] * p.land_speed_to_m_s
         vel_err = self.velocity_ned()[2] - land_speed_m_s
-        return "attitude", self._level(LAND_VEL_GAIN_1_S * vel_err)
+        return "fc", self._level(LAND_VEL_GAIN_1_S * vel_err)
 
     def _lose_setpoints(self, timeout_s: float, t_s: float) -> None:
         """The personality's loss action, once, when the offboard setpoints stop."""
@@ -246,16 +262,14 @@ class Vehicle:
         )
 
     def _fly(self, sp: Setpoint, t_s: float) -> tuple[str, np.ndarray]:
-        u = np.array(sp.values, float)
-        if sp.interface != "direct":
-            climb_m_s = self.personality.climb_rate_m_s(self.params, self._thrust)
-            if climb_m_s is None:
-                u[3] = self._thrust
-            else:
-                u[3] = self._thrust_for(self._track_climb(climb_m_s, t_s))
-        if sp.yaw_rad is not None:
-            u[2] = self.plant.attitude_loop.angle_gain_1_s * wrap_pi(sp.yaw_rad - self.x[S.PSI])
-        return sp.interface, u
+        if sp.interface == "direct":
+            return "direct", np.array(sp.values, float)
+        climb_m_s = self.personality.climb_rate_m_s(self.params, self._thrust)
+        if climb_m_s is None:
+            thrust = self._thrust
+        else:
+            thrust = self._thrust_for(self._track_climb(climb_m_s, t_s))
+        return "fc", sp.fc_setpoint(thrust)
 
     def _track_climb(self, climb_m_s: float, t_s: float) -> float:
         """Upward acceleration to follow a climb rate (m/s, up +); 0 holds the reference."""
@@ -275,8 +289,13 @@ class Vehicle:
         return min(max(thrust, 0.0), 1.0)
 
     def _level(self, climb_accel_m_s2: float) -> np.ndarray:
-        """Level attitude, zero yaw rate, thrust for an upward acceleration (NED z error)."""
-        return np.array([0.0, 0.0, 0.0, self._thrust_for(climb_accel_m_s2)])
+        """FC setpoint: level at the current heading, zero yaw rate, thrust for an upward
+        acceleration (NED z error)."""
+        sp = np.zeros(SETPOINT_SIZE)
+        sp[SP_YAW] = self.x[S.PSI]
+        sp[SP_THRUST] = self._thrust_for(climb_accel_m_s2)
+        sp[SP_MODE] = MODE_ATTITUDE_YAW_RATE
+        return sp
 
     # -- physics ------------------------------------------------------------------
 
@@ -288,7 +307,10 @@ class Vehicle:
         interface, u = self.control_input(t_s)
         self.last_input = (interface, u)
         self.last_disturbance = disturbance
-        self.x = self.plant.advance(interface, self.x, u, duration_s, dt_s, disturbance)
+        if interface == "direct":
+            self.x = self.fc.advance(self.x, "direct", u, duration_s, dt_s, disturbance)
+        else:
+            self.x = self.fc.advance_setpoint(self.x, u, duration_s, dt_s, disturbance)
         self._ground_contact()
 
     def specific_force_frd(self) -> np.ndarray:
@@ -298,13 +320,17 @@ class Vehicle:
         if self.on_ground:
             return -gravity_frd
         interface, u = self.last_input
-        xdot = self.plant.xdot(interface, x, u, self.last_disturbance)
+        if interface == "direct":
+            xdot = self.plant.xdot("direct", x, u, self.last_disturbance)
+        else:
+            xdot = self.fc.xdot(x, self.last_disturbance)
         return xdot[S.VEL] + np.cross(x[S.RATE], x[S.VEL]) - gravity_frd
 
     def _ground_contact(self) -> None:
         x = self.x
         self.on_ground = bool(x[S.Z] >= 0.0 and self.velocity_ned()[2] >= 0.0)
         if self.on_ground:
+            self.fc.reset()  # neither stack integrates on the ground
             x[S.Z] = 0.0
             x[S.VEL] = 0.0
             x[S.RATE] = 0.0

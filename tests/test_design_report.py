@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from quadpilot.commands import gains as gains_command
+from quadpilot.design.analysis import analyse
 from quadpilot.design.pipeline import design_gains, design_name
-from quadpilot.design.report import analyse, write_report
+from quadpilot.design.report import write_report, write_reports
 from quadpilot.designs import design_specs
 
 POLE_RTOL = 1e-3  # poles are printed to 4 significant digits
@@ -73,7 +74,7 @@ def test_rank_lines_full_deficient_reduced_complete(written):
     md = _section(written[2], "Controllability and observability")
     # direct-2int keeps the rotor speeds: 15 states
     assert "reduced model: controllable rank 15/15, observable rank 15/15" in md
-    full = re.search(r"16-state model: controllable rank (\d+)/16, observable rank (\d+)/16", md)
+    full = re.search(r"full model: controllable rank (\d+)/16, observable rank (\d+)/16", md)
     assert full is not None
     # Without psi measured the 16-state model loses observability of psi's zero pole
     # (controllability is kept, see tests/test_design.py); the PBH table shows which mode.
@@ -155,7 +156,7 @@ def test_mismatched_airframe_refused(gains, airframe, tmp_path):
 
 def _args(out, **kw):
     base = dict(airframe=None, interface="direct", integrators="0", heading="no", model="default",
-                loop_rate=None, out=out, check=False, no_report=False)  # fmt: skip
+                loop_rate=None, out=out, check=False, no_report=False, fc_loop=None)  # fmt: skip
     return argparse.Namespace(**{**base, **kw})
 
 
@@ -169,6 +170,46 @@ def test_cli_writes_report_unless_disabled_or_checking(tmp_path):
     (with_report / "direct-0int.md").unlink()
     assert gains_command.run(_args(with_report, check=True)) == 0
     assert not (with_report / "direct-0int.md").exists()
+
+
+def test_cli_leaves_an_unchanged_design_alone_and_redoes_a_missing_report(tmp_path, capsys):
+    assert gains_command.run(_args(tmp_path)) == 0
+    first = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    capsys.readouterr()
+    assert gains_command.run(_args(tmp_path)) == 0
+    assert f"unchanged {tmp_path / 'direct-0int.json'}" in capsys.readouterr().out
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == first
+    (tmp_path / "direct-0int-poles.png").unlink()
+    assert gains_command.run(_args(tmp_path)) == 0
+    assert (tmp_path / "direct-0int-poles.png").is_file()
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_reports_drawn_in_workers_equal_the_serial_ones(airframe, tmp_path):
+    designs = [design_gains(airframe, interface="direct", n_integrators=n) for n in (0, 1)]
+    serial, parallel = tmp_path / "s", tmp_path / "p"
+    serial.mkdir(), parallel.mkdir()
+    one = write_reports(designs, airframe, serial, jobs=1)
+    two = write_reports(designs, airframe, parallel, jobs=2)
+    assert [p.name for p in one] == [p.name for p in two]
+    for a, b in zip(one, two):
+        assert a.read_bytes() == b.read_bytes()
+
+
+def test_report_shows_margins_floors_and_the_fc_family(airframe, tmp_path):
+    g = design_gains(airframe, interface="attitude", n_integrators=2)
+    write_report(g, airframe, tmp_path)
+    md = _section(
+        (tmp_path / "attitude-2int.md").read_text(), "Stability margins at the plant input"
+    )
+    roll = next(c for c in g.provenance.margins["channels"] if c["name"] == "roll")
+    assert f"| roll | {roll['gain_margin']:.3g}× |" in md
+    assert "Floors (quadpilot.design.floors" in md and ": met." in md
+    assert "21 of 21 loops stable." in md
+    bryson = design_gains(airframe, interface="attitude", n_integrators=2, tuning="bryson")
+    write_report(bryson, airframe, tmp_path)
+    md = (tmp_path / "attitude-2int-bryson.md").read_text()
+    assert "Not held to the floors" in md and "unstable with" in md and "ardupilot" in md
 
 
 def test_model_option_adds_the_papers_direct_designs_named_paper():

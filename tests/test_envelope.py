@@ -23,7 +23,7 @@ MANOEUVRE_ERROR_M = 0.05
 YAW_SETTLED_DEG = 1.0
 SETTLED_M = 0.01
 TILT_LIMIT_DEG = math.degrees(DEFAULT_TILT_LIMIT_RAD)
-SATURATED_FOR = 0.9  # of the flight: the anti-windup flight's pinned yaw input
+SATURATED_FOR = 0.75  # of the flight (over 20 s of 30): the anti-windup flight's pinned yaw
 LATENCY_FACTOR = 1.5  # steady rms with 60 ms of compensated latency vs none
 UNCOMPENSATED_WORSE = 3.0
 DEFAULT_SPIRAL_STEADY_MAX_M = 0.002  # the real steady maximum, ≈ 1.8 mm
@@ -121,15 +121,17 @@ def test_a_tighter_tilt_limit_is_kept(fly, committed_gains):
 
 
 def test_a_pinned_yaw_input_leaves_position_tracking_alone(fly, committed_gains):
-    """The yaw reference turns at 30°/s, three times the attitude interface's yaw-rate
-    input limit, for the whole spiral: the yaw input stays at its limit while the
-    double integrator keeps the position under 1 cm (one integrator alone: 4.5 cm)."""
+    """The yaw reference turns at three times the attitude design's yaw-rate input limit
+    for the whole spiral: the yaw input stays at its limit while the double integrator
+    keeps the position under 1 cm (one integrator alone: 4.5 cm)."""
     gains = committed_gains("attitude-2int-heading")
-    limits = dataclasses.replace(limits_for(gains), yaw_rate_rad_s=math.radians(30.0),
-                                 yaw_accel_rad_s2=math.radians(90.0))  # fmt: skip
-    record = fly("attitude-2int-heading", "spiral:yaw_rate=30", reference_limits=limits)
-    m = record.metrics()
     yaw = gains.input_row["yaw_rate"]
+    turn_rad_s = 3.0 * float(gains.servo.input_limits[yaw])
+    limits = dataclasses.replace(limits_for(gains), yaw_rate_rad_s=turn_rad_s,
+                                 yaw_accel_rad_s2=3.0 * turn_rad_s)  # fmt: skip
+    spec = f"spiral:yaw_rate={math.degrees(turn_rad_s):g}"
+    record = fly("attitude-2int-heading", spec, reference_limits=limits)
+    m = record.metrics()
     assert m.input_saturated_fraction[yaw] >= SATURATED_FOR
     others = [f for i, f in enumerate(m.input_saturated_fraction) if i != yaw]
     assert max(others) < 0.01

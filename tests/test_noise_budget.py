@@ -12,6 +12,7 @@ from quadpilot.design.noise_budget import (
     POSITION_NAMES,
     closed_loop,
     gust_budget_by_channel,
+    gust_covariance,
     noise_budget,
 )
 from quadpilot.design.pipeline import design_gains
@@ -35,10 +36,11 @@ def psd_sqrt(M: np.ndarray) -> np.ndarray:
 
 
 def test_budget_is_the_covariance_of_the_tick_recursion(gains):
-    """Run z ← A z + B_w w + B_v v with the gain file's Q_d and R_d, compare the rms."""
+    """Run z ← A z + B_w w + B_v v with the gusts' Q_d (not the filter's, which may hold
+    loop transfer recovery) and the gain file's R_d, compare the rms."""
     A, Bw, Bv = closed_loop(gains)
     rng = np.random.default_rng(0)
-    Lw, Lv = psd_sqrt(gains.kalman.Qd), psd_sqrt(gains.kalman.Rd)
+    Lw, Lv = psd_sqrt(gust_covariance(gains)), psd_sqrt(gains.kalman.Rd)
     rows = [gains.state_names.index(n) for n in POSITION_NAMES]
     z = np.zeros(A.shape[0])
     sq = 0.0

@@ -1,6 +1,6 @@
 """ArduPilot and PX4 profiles against the SITL personalities over UDP on 127.0.0.1,
 in lockstep: the spiral with the attitude interface, the mode each enters, the
-GUID_OPTIONS trap (preflight names the fix, fly refuses, forcing does not track),
+GUID_OPTIONS trap (preflight names the fix, fly refuses, forcing flies thrust as climb rate),
 PX4's OFFBOARD pre-stream; and the thrust and yaw mapping on their own."""
 
 import dataclasses
@@ -29,7 +29,6 @@ DURATION_S = 30.0
 FORCED_S = 6.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
-NOT_TRACKING_M = 0.5  # a climb-rate reading of thrust: the error grows past this
 WALL_BOUND_S = 120.0
 FLOAT32_TOL = 1e-6
 PARAMS = {"ardupilot": ARDUPILOT_READY, "px4": PX4_READY}
@@ -86,7 +85,7 @@ def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
     assert seen["thrust_scale"] == pytest.approx(1.0, abs=FLOAT32_TOL)
 
 
-def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_not_track(
+def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_reads_thrust_as_climb(
     airframe, gains, lockstep_sitl
 ):
     with lockstep_sitl("ardupilot", **ARDUPILOT_VISION) as (server, _, url):
@@ -105,10 +104,15 @@ def test_ardupilot_default_guid_options_fails_preflight_refuses_and_forced_does_
         assert not server.vehicle.armed and server.vehicle.mode.name == "STABILIZE"
         result, seen = _fly(url, ARDUPILOT, gains, airframe, FORCED_S, force=True)
     assert ARDUPILOT.setpoint_custom_mode in seen["modes"]
+    # Read as a climb rate, thrust follows the descending spiral only well above the hover
+    # thrust (0.5 holds the height); the attitude design's thrust integrator finds that
+    # level, so forced it still tracks.
     flown = result.record
-    err = np.linalg.norm(flown.series("meas_", "XYZ") - flown.series("ref_", "XYZ"), axis=1)
-    assert np.max(err) > NOT_TRACKING_M
-    assert flown.metrics().transient_s is None  # never settled within 1 cm
+    tracking = flown.state == "tracking"
+    t_s, thrust = flown.columns["t_s"][tracking], flown.columns["sp_thrust"][tracking]
+    settled = np.median(thrust[t_s > t_s[-1] - 1.0])
+    assert float(gains.trim_u[3]) + 0.05 < settled < 0.5
+    assert flown.metrics().transient_s is not None
 
 
 def test_px4_refuses_offboard_without_the_prestream_and_the_profile_gets_it(

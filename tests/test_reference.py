@@ -20,6 +20,7 @@ from quadpilot.reference import (
 from quadpilot.reference.heading import HOLD_START, Heading
 from quadpilot.reference.plan import TOUCHDOWN_PUSH_M, FlightPlan, Phase, Takeoff
 from quadpilot.reference.shaping import (
+    DEFAULT_YAW_RATE_RAD_S,
     ReferenceLimits,
     ReferenceShaper,
     limits_for,
@@ -560,9 +561,12 @@ def test_limits_come_from_the_design(committed_gains):
                                                     rel=1e-3)  # fmt: skip
     assert d.horizontal_speed_m_s == 0.5 and d.vertical_speed_m_s == 0.3
     a = limits_for(attitude, tilt_limit_rad=math.radians(30.0))
-    assert a.horizontal_accel_m_s2 == pytest.approx(0.5 * g * math.tan(math.radians(5.0)),
-                                                    rel=1e-3)  # its ±5° setpoint limit  # fmt: skip
-    assert a.yaw_rate_rad_s == pytest.approx(0.5 * math.radians(10.0))
+    row, lim = attitude.input_row, attitude.servo.input_limits
+    tilt = min(math.radians(30.0), lim[row["roll"]], lim[row["pitch"]])  # its setpoint limit
+    assert a.horizontal_accel_m_s2 == pytest.approx(0.5 * g * math.tan(tilt), rel=1e-3)
+    assert a.yaw_rate_rad_s == pytest.approx(
+        min(DEFAULT_YAW_RATE_RAD_S, 0.5 * lim[row["yaw_rate"]])
+    )
     thrust = attitude.input_row["thrust"]
     share = attitude.servo.input_limits[thrust] / attitude.trim_u[thrust]
     assert a.vertical_accel_m_s2 == pytest.approx(0.5 * g * share, rel=1e-3)

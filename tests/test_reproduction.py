@@ -19,7 +19,9 @@ DURATION_S = 30.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
 LATE_WINDOW_S = 10.0  # "steady" for designs that never get below 1 cm
-WORSE_FACTOR = 10.0  # 0/1 integrators vs the double integrator
+# 0/1 integrators vs the double integrator; the robust attitude tuning (issue 15) holds
+# the positions hard, so one integrator alone already comes within ≈ 8×.
+WORSE_FACTOR = {"direct": 10.0, "direct-paper": 10.0, "attitude": 5.0}
 TILT_LIMIT_DEG = 5.0
 SPEED_LIMIT_M_S = 0.5
 ESTIMATE_SETTLE_S = 1.0
@@ -69,7 +71,7 @@ def test_double_integrator_meets_the_paper(flights, interface):
 @pytest.mark.parametrize("n", [0, 1])
 def test_fewer_integrators_fail_visibly(flights, interface, n):
     two = late_max_error(flights[interface, 2])
-    assert late_max_error(flights[interface, n]) >= WORSE_FACTOR * two
+    assert late_max_error(flights[interface, n]) >= WORSE_FACTOR[interface] * two
     assert flights[interface, n].metrics().transient_s is None
 
 

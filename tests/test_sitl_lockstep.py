@@ -181,7 +181,7 @@ def test_the_sitl_compiles_its_physics_before_it_listens():
 from quadpilot.model import dynamics, plant
 from sitl.config import SitlConfig
 from sitl.server import SitlServer
-kernels = (plant._advance_motor, plant._advance_attitude, dynamics.state_derivative)
+kernels = (plant._advance_motor, plant._advance_fc, dynamics.state_derivative)
 server = SitlServer(SitlConfig(connection="udpin:127.0.0.1:0", clock="lockstep"))
 assert not any(k.signatures for k in kernels[:2]), "stepped before start"
 server.start()

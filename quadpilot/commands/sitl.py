@@ -181,6 +181,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "companion rules of ArduPilot Copter or PX4 (see the sitl package docstring) "
         "(default: %(default)s)",
     )
+    a(
+        "--fc-loop",
+        default=None,
+        metavar="NAME|FILE",
+        help="the flight controller's attitude loop that flies SET_ATTITUDE_TARGET: emulated "
+        "(the airframe's), ardupilot or px4 (built like their stacks' controllers, with their "
+        "default gains), or an FC-loop TOML file such as `quadpilot identify` writes "
+        "(default: the personality's: emulated for generic)",
+    )
     a("--airframe", default=None, metavar="TOML", help="airframe file (default: shipped one)")
     a(
         "--sysid",
@@ -248,7 +257,7 @@ def build_config(args: argparse.Namespace):
             start=args.start, start_ned_m=start_ned, start_yaw_rad=math.radians(args.start_yaw_deg),
             seed=args.seed, personality=args.personality, airframe_path=args.airframe,
             noise=args.noise, wind=args.wind, params=params, duration_s=args.duration,
-            system_id=args.sysid,
+            system_id=args.sysid, fc_loop=args.fc_loop,
         )  # fmt: skip
     except ConfigError as exc:
         raise UserError(str(exc)) from None

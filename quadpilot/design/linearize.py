@@ -61,7 +61,9 @@ def linearize(
     output_states: tuple[int, ...] = S.OUTPUT_STATES,
     step: float = DEFAULT_STEP,
 ) -> StateSpace:
-    """The 16-state linear model at a trim, through the trim's interface."""
-    A, B = jacobians(plant, trim.interface, trim.x, trim.u, step=step)
-    C = output_matrix(output_states)
+    """The linear model at a trim, through the trim's interface: 16 states, and the
+    flight controller's after them on the attitude interface."""
+    x0 = plant.with_fc_state(trim.x, trim.interface, trim.u)
+    A, B = jacobians(plant, trim.interface, x0, trim.u, step=step)
+    C = output_matrix(output_states, x0.size)
     return StateSpace(A, B, C, np.zeros((C.shape[0], B.shape[1])))

@@ -45,6 +45,7 @@ class ServoWeights:
     e_ii_weight: float = 100.0
     input_limits: tuple[float, ...] = (1000.0 * RPM_TO_RAD_S,) * 4
     heading_weight: float = 1.0  # on ψ where the design keeps it
+    heading_integrator_scale: float = 1.0  # e_I and e_II weights of ψ, × this
     rotor_speed_limit_rad_s: float = 1000.0 * RPM_TO_RAD_S  # on η where the design keeps rotors
     # Bryson input weight from input_limits × this scale; the runtime still saturates at
     # input_limits.  Below 1 the inputs cost more than the saturation limit alone says.
@@ -96,11 +97,12 @@ def augment(
     return Abar, Bbar
 
 
-def weights(w: ServoWeights, states: tuple[int, ...], n_tracked: int, n_integrators: int):
+def weights(w: ServoWeights, states: tuple[int, ...], tracked: tuple[int, ...], n_integrators: int):
     """(Q, R) for the augmented state [x, e_I, e_II]."""
     q = [w.state_weight(k) for k in states]
-    q += [w.e_i_weight] * (n_tracked if n_integrators >= 1 else 0)
-    q += [w.e_ii_weight] * (n_tracked if n_integrators == 2 else 0)
+    scale = [w.heading_integrator_scale if k == S.PSI else 1.0 for k in tracked]
+    q += [w.e_i_weight * f for f in scale] * (n_integrators >= 1)
+    q += [w.e_ii_weight * f for f in scale] * (n_integrators == 2)
     R = np.diag((w.input_weight_scale * np.asarray(w.input_limits, float)) ** -2)
     return np.diag(q), R
 
@@ -162,7 +164,7 @@ def lq_servo(
 ) -> ServoDesign:
     """Continuous (dt_s None) or discrete LQ servo for the given reduced model."""
     Ir = selection(tracked, states)
-    Q, R = weights(w, states, len(tracked), n_integrators)
+    Q, R = weights(w, states, tracked, n_integrators)
     if dt_s is None:
         Abar, Bbar = augment(A, B, Ir, n_integrators)
         K, Sric, poles = lqr(Abar, Bbar, Q, R)

@@ -1,7 +1,7 @@
 """The offline gain pipeline: trim → linearize → reduce → LQ servo → Kalman → Gains.
 
 One pure function per design, so ``quadpilot gains`` and the tests build
-exactly the same thing.  Designs are named ``<interface>-<n>int[-heading]``.
+exactly the same thing.  Names, models and tunings: quadpilot.design.names.
 """
 
 from __future__ import annotations
@@ -16,10 +16,18 @@ import scipy
 from quadpilot.design.kalman import NoiseModel, kalman_design
 from quadpilot.design.linearize import linearize
 from quadpilot.design.lqservo import ServoWeights, lq_servo
-from quadpilot.design.reduce import delete, full_model, reduce_paper
+from quadpilot.design.names import (
+    DEFAULT_LOOP_RATE_HZ,
+    DESIGN_MODEL,
+    MODELS,
+    TUNINGS,
+    design_name,
+)
+from quadpilot.design.reduce import delete, fc_states, full_model, reduce_paper, residualize
 from quadpilot.gainfile import Gains, KalmanGains, LinearModel, Provenance, ServoGains
 from quadpilot.model import state as S
 from quadpilot.model.airframe import RPM_TO_RAD_S, Airframe
+from quadpilot.model.fc_loop import FcLoop, emulated, fc_loop_toml
 from quadpilot.model.inputs import (
     ATTITUDE_SETPOINT_NAMES,
     ATTITUDE_SETPOINT_UNITS,
@@ -28,73 +36,98 @@ from quadpilot.model.inputs import (
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import trim
 
-DEFAULT_LOOP_RATE_HZ = 100.0
-
 # Bryson input limits per interface: the paper's ±1000 RPM per pilot command;
 # for attitude setpoints the paper's 5° tilt bound, a gentle yaw rate and a
-# thrust band of ±0.1 around hover.
+# thrust band of ±0.1 around hover (the "bryson" tuning, kept for comparison).
 INPUT_LIMITS = {
     "direct": (1000.0 * RPM_TO_RAD_S,) * 4,
     "attitude": (math.radians(5.0), math.radians(5.0), math.radians(10.0), 0.1),
 }
-# Design models: "reduced" is the paper's 11 states (12 with ψ), the rotor speeds
-# residualized; "rotors" keeps the four rotor speeds and their 5 ms lag (15 / 16
-# states).  Each interface has a default; the direct interface's paper model stays
-# designed as ``direct-<n>int-paper``, the reproduction of the paper itself.
-MODELS = ("reduced", "rotors")
-DESIGN_MODEL = {"direct": "rotors", "attitude": "reduced"}
 # Weights tuned on the descending spiral (see scripts/reproduce_paper.py), per
-# (interface, model).
+# (interface, model, tuning): the servo weights, the saturation limits and the
+# Kalman filter's loop transfer recovery (NoiseModel.input_recovery_std, input
+# units/√s, fictitious, not flown).
 # * direct, rotors: stiffer position and integrator weights lower the
 #   noise budget, and on the 11-state model they chatter on the ±1000 RPM limits
 #   because of the motor lag it drops; keeping the rotors removes that.  The inputs
 #   are weighted as if limited to ±50 RPM (input_weight_scale 0.05; saturation stays
 #   at ±1000 RPM): at the Bryson ±1000 RPM the discrete LQ sits in its cheap-control
-#   limit, where the loop has an input gain margin ≈ 1.3.  With the filter's input
-#   recovery below: linear noise budget 1.38 cm (paper model 3.26), margins at the
-#   plant input ≥ 7.8× gain / 41° phase.
+#   limit, where the loop has an input gain margin ≈ 1.3.  Input recovery 1: without
+#   it the Kalman filter caps the input gain margin near 2.  Linear noise budget
+#   1.38 cm (paper model 3.26), margins at the plant input ≥ 7.8× gain / 41° phase.
 # * direct, reduced: the paper's model.  The yaw-rate limit is relaxed from the
 #   paper's 2 °/s to 20 °/s: at 2 °/s the yaw loop gain per 10 ms tick is ≈ 1 and
 #   the motor lag the model leaves out makes it diverge (10 °/s is marginal).
-# * attitude, reduced: the paper's weights.
+# * attitude, reduced, bryson: the paper's weights; 12° of phase at the plant input,
+#   unstable with ArduPilot's and PX4's loops (its report).
+# * attitude, reduced, default: made robust to the flight controller.  A
+#   little input recovery (0.03) moves the roll/pitch crossover from ≈ 250 rad/s, where
+#   the gyro feedthrough met every loop's lag, down to ≈ 20 rad/s; P Q and R weighted
+#   at 40 and 20 °/s take the rate feedback off the flight controller's own rate loop.
+#   Position weighted hard and the double integrator soft (the spiral still settles
+#   under 1 cm) for the paper's noise; saturation at ±25° tilt, ±50 °/s yaw rate and a
+#   ±0.375 thrust band (mass 0.7-1.3×), weighted as ±8°, ±16 °/s, ±0.12.  Holding the
+#   heading, ψ's integrators are weighted 10⁻⁶ of the positions' and R at 60 °/s: the
+#   positions' integrator weights on ψ put a yaw crossover near 140 rad/s (8° of phase).
+_ATTITUDE_ROBUST_LIMITS = (math.radians(25.0), math.radians(25.0), math.radians(50.0), 0.375)
 TUNED = {
-    ("direct", "rotors"): dict(
+    ("direct", "rotors", "default"): dict(
         position_weight=1.0e6, e_i_weight=3.0e4, e_ii_weight=3.0e7,
         rate_limit_rad_s=math.radians(10.0), yaw_rate_limit_rad_s=math.radians(20.0),
-        input_weight_scale=0.05,
+        input_weight_scale=0.05, input_limits=INPUT_LIMITS["direct"], input_recovery_std=1.0,
     ),
-    ("direct", "reduced"): dict(
+    ("direct", "reduced", "default"): dict(
         position_weight=1.0, e_i_weight=3.0e4, e_ii_weight=3.0e6,
-        yaw_rate_limit_rad_s=math.radians(20.0),
+        yaw_rate_limit_rad_s=math.radians(20.0), input_limits=INPUT_LIMITS["direct"],
+        input_recovery_std=0.0,
     ),
-    ("attitude", "reduced"): dict(position_weight=1.0, e_i_weight=3.0e4, e_ii_weight=3.0e6),
+    ("attitude", "reduced", "bryson"): dict(
+        position_weight=1.0, e_i_weight=3.0e4, e_ii_weight=3.0e6,
+        input_limits=INPUT_LIMITS["attitude"], input_recovery_std=0.0,
+    ),
+    ("attitude", "reduced", "default"): dict(
+        position_weight=1.0e4, e_i_weight=1.0e5, e_ii_weight=1.0e6,
+        rate_limit_rad_s=math.radians(40.0), yaw_rate_limit_rad_s=math.radians(20.0),
+        input_weight_scale=0.32, input_limits=_ATTITUDE_ROBUST_LIMITS,
+        input_recovery_std=0.03,
+    ),
 }  # fmt: skip
-# Loop transfer recovery (NoiseModel.input_recovery_std, rad/s/√s) per model: without
-# it the Kalman filter caps the input gain margin of the rotors design near 2.
-INPUT_RECOVERY_STD = {"rotors": 1.0, "reduced": 0.0}
+# What a heading design changes, per (interface, model, tuning).
+HEADING_TUNED = {
+    ("attitude", "reduced", "default"): dict(
+        yaw_rate_limit_rad_s=math.radians(60.0), heading_integrator_scale=1e-6
+    ),
+}
 
 
-def default_weights(interface: str, model: str | None = None) -> ServoWeights:
-    model = model or DESIGN_MODEL[interface]
-    if (interface, model) not in TUNED:
-        raise ValueError(f"no tuned weights for the {interface} interface on the {model} "
+def _tuned(interface: str, model: str, tuning: str) -> dict:
+    if (interface, model, tuning) not in TUNED:
+        raise ValueError(f"no {tuning} weights for the {interface} interface on the {model} "
                          "model: pass weights")  # fmt: skip
-    return ServoWeights(input_limits=INPUT_LIMITS[interface], **TUNED[interface, model])
+    return TUNED[interface, model, tuning]
+
+
+def default_weights(
+    interface: str, model: str | None = None, tuning: str = "default", heading: bool = False
+) -> ServoWeights:
+    """The tuned servo weights (with their saturation limits) of a design."""
+    model = model or DESIGN_MODEL[interface]
+    tuned = dict(_tuned(interface, model, tuning))
+    tuned.pop("input_recovery_std")
+    if heading:
+        tuned.update(HEADING_TUNED.get((interface, model, tuning), {}))
+    return ServoWeights(**tuned)
+
+
+def default_noise(interface: str, model: str | None = None, tuning: str = "default"):
+    """The paper's noise model with the design's loop transfer recovery."""
+    tuned = _tuned(interface, model or DESIGN_MODEL[interface], tuning)
+    return NoiseModel(input_recovery_std=tuned["input_recovery_std"])
 
 
 def model_of(gains: Gains) -> str:
     """The design model of a gain file: are the rotor speeds among its states?"""
     return "rotors" if S.ETA1 in gains.state_indices else "reduced"
-
-
-# Name suffix of a design on a model that is not its interface's default.
-MODEL_SUFFIX = {"reduced": "-paper", "rotors": "-rotors"}
-
-
-def design_name(interface: str, n_integrators: int, heading: bool, model: str | None = None) -> str:
-    name = f"{interface}-{n_integrators}int" + ("-heading" if heading else "")
-    model = model or DESIGN_MODEL[interface]
-    return name + ("" if model == DESIGN_MODEL[interface] else MODEL_SUFFIX[model])
 
 
 def design_gains(
@@ -107,8 +140,17 @@ def design_gains(
     weights: ServoWeights | None = None,
     noise: NoiseModel | None = None,
     model: str | None = None,
+    tuning: str = "default",
+    fc_loop: FcLoop | None = None,
+    margins: bool = True,
 ) -> Gains:
-    """Run the whole pipeline for one design."""
+    """Run the whole pipeline for one design.
+
+    The attitude interface is linearized through ``fc_loop`` (default: the
+    airframe's emulated loop), whose own states are residualized with the
+    rotors'.  With ``margins`` the provenance records the design's stability
+    margins at the plant input (quadpilot.design.margins) on that loop.
+    """
     if interface not in INPUT_LIMITS:
         raise ValueError(f"interface must be 'direct' or 'attitude', got {interface!r}")
     if not (math.isfinite(loop_rate_hz) and loop_rate_hz > 0):
@@ -116,17 +158,26 @@ def design_gains(
     model = model or DESIGN_MODEL[interface]
     if model not in MODELS:
         raise ValueError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
-    weights = weights or default_weights(interface, model)
-    noise = noise or NoiseModel(input_recovery_std=INPUT_RECOVERY_STD[model])
+    if tuning not in TUNINGS:
+        raise ValueError(f"tuning must be one of {', '.join(TUNINGS)}, got {tuning!r}")
+    weights = weights or default_weights(interface, model, tuning, heading)
+    noise = noise or default_noise(interface, model, tuning)
     dt_s = 1.0 / loop_rate_hz
-    plant = Plant.from_airframe(airframe)
-    tr = trim(plant, interface)
+    fc_loop = (fc_loop or emulated(airframe)) if interface == "attitude" else None
+    # The design model residualizes the flight controller's states; its rate
+    # integrators, which act below the loop's corner and have no fast equilibrium, are
+    # left out (the margins keep them).
+    design_plant = Plant.from_airframe(airframe, fc_loop and fc_loop.without_integrators())
+    tr = trim(design_plant, interface)
     outputs = S.OUTPUT_STATES + ((S.PSI,) if heading else ())
-    sys16 = linearize(plant, tr, output_states=outputs)
+    sys16 = linearize(design_plant, tr, output_states=outputs)
     if model == "reduced":  # the paper's 11 (12) states: rotors residualized
         red = reduce_paper(sys16, keep_heading=heading)
     else:  # 15 (16) states: rotor speeds and their 5 ms lag kept
-        red = full_model(sys16) if heading else delete(full_model(sys16), (S.PSI,))
+        full = full_model(sys16)
+        if fc_states(full):
+            full = residualize(full, fc_states(full))
+        red = full if heading else delete(full, (S.PSI,))
     A, B, C, D = (np.asarray(m) for m in (red.sys.A, red.sys.B, red.sys.C, red.sys.D))
     states = red.state_indices
     tracked = (S.X, S.Y, S.Z) + ((S.PSI,) if heading else ())
@@ -139,7 +190,7 @@ def design_gains(
         input_names, input_units = PILOT_COMMAND_NAMES, ("rad/s",) * 4
     else:
         input_names, input_units = ATTITUDE_SETPOINT_NAMES, ATTITUDE_SETPOINT_UNITS
-    return Gains(
+    gains = Gains(
         interface=interface,
         n_integrators=n_integrators,
         heading=heading,
@@ -188,5 +239,20 @@ def design_gains(
                 "scipy": scipy.__version__,
                 "control": control.__version__,
             },  # fmt: skip
+            design_name=design_name(interface, n_integrators, heading, model, tuning),
+            fc_loop=_fc_loop_record(fc_loop) if fc_loop else {},
         ),
     )
+    if not margins:
+        return gains
+    from quadpilot.design.margins import design_margins
+
+    record = design_margins(gains, airframe, fc_loop).to_dict()
+    return dataclasses.replace(
+        gains, provenance=dataclasses.replace(gains.provenance, margins=record)
+    )
+
+
+def _fc_loop_record(fc: FcLoop) -> dict:
+    """The FC loop a design was made for: its name and the file that recreates it."""
+    return {"name": fc.name, "structure": fc.structure, "toml": fc_loop_toml(fc)}

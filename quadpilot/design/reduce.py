@@ -59,6 +59,11 @@ class ReducedModel:
         return tuple(S.STATE_UNITS[i] for i in self.state_indices)
 
 
+def _name(k: int) -> str:
+    """A state's name; past the 16 physical ones, the flight controller's (by index)."""
+    return S.STATE_NAMES[k] if k < S.N_STATES else f"fc{k - S.N_STATES}"
+
+
 def _split(n: int, removed: tuple[int, ...]) -> tuple[list[int], list[int]]:
     rem = sorted(removed)
     return [k for k in range(n) if k not in rem], rem
@@ -76,7 +81,7 @@ def residualize(model: ReducedModel, removed: tuple[int, ...]) -> ReducedModel:
     poles = np.linalg.eigvals(Arr)
     if np.any(poles.real > -UNSTABLE_TOLERANCE):
         raise ReductionError(
-            f"cannot residualize {[S.STATE_NAMES[k] for k in removed]}: "
+            f"cannot residualize {[_name(k) for k in removed]}: "
             f"their poles {np.round(poles, 6)} are not all stable"
         )
     # z = x_s + T x_r with B_s + T B_r = 0 (least squares if B_r is not square).
@@ -103,7 +108,7 @@ def delete(model: ReducedModel, removed: tuple[int, ...]) -> ReducedModel:
     A, B, C, D = (np.asarray(m) for m in (model.sys.A, model.sys.B, model.sys.C, model.sys.D))
     local = tuple(model.state_indices.index(k) for k in removed)
     keep, rem = _split(A.shape[0], local)
-    names = [S.STATE_NAMES[k] for k in removed]
+    names = [_name(k) for k in removed]
     scale = max(np.abs(A).max(), 1.0)
     coupling = max(np.abs(A[np.ix_(keep, rem)]).max(), np.abs(C[:, rem]).max())
     if coupling > DECOUPLING_TOLERANCE * scale:
@@ -119,12 +124,25 @@ def delete(model: ReducedModel, removed: tuple[int, ...]) -> ReducedModel:
 
 
 def full_model(sys: StateSpace) -> ReducedModel:
-    return ReducedModel(sys, tuple(range(S.N_STATES)))
+    """Every state of a linearization: the 16 physical ones, then any flight-controller
+    states (``quadpilot.model.plant``)."""
+    return ReducedModel(sys, tuple(range(np.asarray(sys.A).shape[0])))
+
+
+def fc_states(model: ReducedModel) -> tuple[int, ...]:
+    """The flight controller's states among a model's (indices past the 16)."""
+    return tuple(k for k in model.state_indices if k >= S.N_STATES)
 
 
 def reduce_paper(sys16: StateSpace, *, keep_heading: bool = False) -> ReducedModel:
-    """16 → 11 states (rotors residualized, ψ deleted), or 12 with ``keep_heading``."""
-    model = residualize(full_model(sys16), ROTOR_STATES)
+    """16 → 11 states (rotors residualized, ψ deleted), or 12 with ``keep_heading``.
+
+    A flight controller's own states (targets, filters, integrators) are
+    residualized with the rotors: the design model keeps the 16 physical
+    states' meaning, and the loop's DC behaviour.
+    """
+    full = full_model(sys16)
+    model = residualize(full, ROTOR_STATES + fc_states(full))
     if keep_heading:
         return model
     return delete(model, (S.PSI,))

@@ -365,4 +365,5 @@ ARDUPILOT = Personality(
     position_fault=position_fault,
     land_disarm_delay_s=lambda params: LAND_DISARM_S,
     spool_up_s=lambda params: params["MOT_SPOOL_TIME"] + LAND_DETECTOR_HOLD_S,
+    fc_loop="ardupilot",
 )

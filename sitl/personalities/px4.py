@@ -407,4 +407,5 @@ PX4 = Personality(
     do_set_mode_custom_mode=do_set_mode_custom_mode,
     land_disarm_delay_s=lambda params: max(params["COM_DISARM_LAND"], 0.0),
     spool_up_s=lambda params: params["COM_SPOOLUP_TIME"],
+    fc_loop="px4",
 )
