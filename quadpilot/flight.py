@@ -4,8 +4,9 @@
 heartbeat, runs the preflight checks (``quadpilot.preflight``) and refuses
 to arm if one fails unless ``force``, then runs ``FlightLoop`` — start-up
 the vehicle profile's way, the autopilot step at the gain file's rate — for
-``duration_s`` of flight time, lands and waits for the disarm, also when the
-flight is interrupted (Ctrl-C) or start-up fails after arming.  It returns a
+``duration_s`` of trajectory time (after the take-off, for a flight from the
+ground), lands and waits for the disarm, also when the flight is interrupted
+(Ctrl-C) or start-up fails after arming.  It returns a
 ``FlightResult``; what the user can fix is raised as a ``UserError``
 subclass naming the URL, the check or the step.
 """
@@ -24,8 +25,12 @@ from quadpilot.link.profiles import PROFILES, VehicleProfile
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
 from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
-from quadpilot.reference.base import Trajectory
+from quadpilot.reference.base import Trajectory, depth_below_start_m
+from quadpilot.reference.plan import Takeoff
+from quadpilot.reference.shaping import ReferenceLimits
 from quadpilot.reference.spec import parse_trajectory
+
+GROUND_CLEARANCE_M = 0.3  # a flight from the ground keeps its trajectory this high at least
 
 
 class PreflightFailed(UserError):
@@ -46,6 +51,15 @@ def profile_named(vehicle: str | VehicleProfile) -> VehicleProfile:
     return PROFILES[vehicle]
 
 
+def _check_clearance(spec: str, trajectory: Trajectory, duration_s: float, takeoff: Takeoff):
+    """A trajectory anchored at the take-off altitude must stay clear of the ground."""
+    need_m = depth_below_start_m(trajectory, duration_s) + GROUND_CLEARANCE_M
+    if takeoff.altitude_m < need_m:
+        raise UserError(f"trajectory {spec!r} descends below its start within {duration_s:g} s: "
+                        f"from the ground take off to {need_m:.2f} m at least (--takeoff-alt; "
+                        f"{GROUND_CLEARANCE_M:g} m clearance)")  # fmt: skip
+
+
 def fly(
     url: str,
     gains: Gains,
@@ -57,6 +71,9 @@ def fly(
     limits: SupervisorLimits = DEFAULT_LIMITS,
     config: LoopConfig | None = None,
     initial_offset: Mapping[str, float] | None = None,
+    takeoff: Takeoff | None = None,
+    reference_limits: ReferenceLimits | None = None,
+    fusion_delay_s: float = 0.0,
     vehicle_id: tuple[int, int] = (1, 1),
     vision_id: tuple[int, int] | None = None,
     preflight_window_s: float | None = None,
@@ -65,8 +82,12 @@ def fly(
     busy_poll: bool = False,
     on_tick: Callable[[FlightLoop], None] | None = None,
 ) -> FlightResult:
-    """Connect, preflight, fly ``trajectory`` for ``duration_s`` of flight time, land.
+    """Connect, preflight, fly ``trajectory`` for ``duration_s`` of its time, land.
 
+    ``takeoff`` None: the vehicle is already in the air (e.g. a SITL started
+    at hover) and its land mode lands it; else it takes off as ``takeoff``
+    says and lands by our descent.  ``reference_limits`` and
+    ``fusion_delay_s`` are the autopilot's (``Autopilot``).
     ``preflight_window_s`` None skips the preflight (the demo's own SITL);
     ``on_preflight`` receives the checks (e.g. to print their table).  With
     ``log_dir``, DIR/flight.tlog holds every MAVLink packet and DIR/flight.csv
@@ -75,14 +96,18 @@ def fly(
     profile = profile_named(vehicle)
     config = config or LoopConfig()
     if isinstance(trajectory, str):
-        parse_trajectory(trajectory, start_ned_m=(0.0, 0.0, 0.0))  # a bad spec fails here
+        parsed = parse_trajectory(trajectory, start_ned_m=(0.0, 0.0, 0.0))  # a bad spec fails here
+        if takeoff is not None:
+            _check_clearance(trajectory, parsed, duration_s, takeoff)
     tlog = csv_path = None
     if log_dir:
         output_dir(log_dir, "log directory")
         tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
     # Built (and its kernels compiled) before the vehicle is contacted: nothing slow
     # may come between our commands and their acknowledgements.
-    autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
+    autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset,
+                          takeoff=takeoff, reference_limits=reference_limits,
+                          fusion_delay_s=fusion_delay_s)  # fmt: skip
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll)  # fmt: skip
     loop = None
@@ -98,7 +123,7 @@ def fly(
         loop = FlightLoop(link, autopilot, config, csv_path=csv_path, on_tick=on_tick)
         try:
             loop.start()
-            loop.run(duration_s)
+            loop.run_trajectory(duration_s)
         finally:  # also on Ctrl-C or a start-up error after arming: land and disarm
             loop.finish()
         return loop.result()

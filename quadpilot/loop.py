@@ -1,9 +1,12 @@
 """The real-time flight loop: the autopilot step driven over MAVLink.
 
 Ticks are driven by the vehicle's ATTITUDE stream (so the loop runs in SITL
-lockstep, one answer per tick), with a wall-clock watch that notices a lost
-stream.  The loop does the I/O around ``Autopilot.step``, in this order per
-tick:
+lockstep, one answer per ATTITUDE), one per period of the gain file on the
+vehicle's clock: a stream faster than the loop or on a coarser grid (PX4's
+4 ms) opens a tick with the first sample of each period, and the samples
+between ticks are measurements answered with the last setpoint again.  A
+wall-clock watch notices a lost stream.  The loop does the I/O around
+``Autopilot.step``, in this order per tick:
 
 1. measure — sensor messages received since the last tick, decoded and
              checked (``link.measurements``), in arrival order;
@@ -11,9 +14,16 @@ tick:
 3. output  — the step's input as the vehicle's setpoint (``link.adapter``);
 4. finish  — the step's deferred covariance work, after the setpoint is out;
 5. act     — the step's request carried out without blocking the tick: a
-             land command sent and re-sent until its ACK arrives, or setpoints
-             stopped;
-6. log     — one CSV row, streamed to the file (nothing kept per tick).
+             land command that the link resends until its ACK arrives
+             (``VehicleLink.begin_command``), or setpoints stopped;
+6. log     — one CSV row, streamed to the file (nothing kept per tick), with
+             the SITL's ground truth when the vehicle sends it
+             (``link.truth``; the autopilot never sees it).
+
+A flight from the ground takes off first (the autopilot's flight plan);
+``run_trajectory`` counts its duration from the take-off's end, and
+``finish`` lands it by our own bounded descent before the vehicle's land
+mode takes over at touchdown.
 
 Start-up is the vehicle profile's (``link.startup``).  Between ticks the
 loop keeps our heartbeat going and, when no ATTITUDE has come for the
@@ -52,12 +62,12 @@ from quadpilot.link.connection import LinkStats, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.setpoints import encode
 from quadpilot.link.startup import StartupConfig, start_vehicle
+from quadpilot.link.truth import TRUTH_ORDER, truth_values
 from quadpilot.measurement import POSITION, VELOCITY
 
 log = logging.getLogger("quadpilot.loop")
 
-COMMAND_RETRY_S = 1.0  # wall seconds before a request's command is sent again
-COMMAND_ATTEMPTS = 5
+TICK_EARLY = 0.3  # of a period: an ATTITUDE this early for the next tick still opens it
 
 
 class LoopError(UserError):
@@ -82,6 +92,7 @@ class FlightResult:
     state: FlightState  # the final one
     transitions: tuple[Transition, ...]
     tracked_to_end: bool  # still tracking when the flight time ran out
+    landed: bool  # a flight from the ground touched down after our descent
     setpoints_sent: int
     link_stats: LinkStats
     rejected: Mapping[str, int]  # sensor messages refused by the decoder, per reason
@@ -96,16 +107,6 @@ class FlightResult:
         if ended is None:
             return f"never tracked ({self.state})"
         return f"t = {ended.t_s:.2f} s: {ended.reason}"
-
-
-@dataclasses.dataclass
-class _Pending:
-    """A request's command in flight: sent, not yet acknowledged."""
-
-    command: int
-    params: tuple[float, ...]
-    next_send_s: float = 0.0
-    attempts: int = 0
 
 
 class FlightLoop:
@@ -134,9 +135,13 @@ class FlightLoop:
         self._last_tick_wall = time.monotonic()
         self._last_attitude = None
         self._held_tick = None  # an ATTITUDE past ``until_s``, answered by the next run()
-        self._pending: _Pending | None = None
+        self._first_tick_s: float | None = None  # vehicle time of tick 0 (the tick grid)
+        self._next_tick_s = -math.inf  # vehicle time the next tick is due
+        self._last_setpoint = None  # the last setpoint sent, repeated between ticks
         self._started = False  # start-up put the vehicle in its setpoint mode
-        self._names = columns_for(gains.state_names, gains.input_names, gains.tracked_names)
+        self._truth: dict[str, float] = {}  # the SITL's latest ground truth, if it sends one
+        self._names = [*columns_for(gains.state_names, gains.input_names, gains.tracked_names),
+                       "ref_psi", "phase", *(f"truth_{n}" for n in TRUTH_ORDER)]  # fmt: skip
         self._latest: list = []
         self.meta = {
             "interface": gains.interface, "input_names": list(gains.input_names),
@@ -192,9 +197,12 @@ class FlightLoop:
             msgs = self.link.poll(min(limits.attitude_timeout_s, self.dt_s * 5))
             for i, msg in enumerate(msgs):
                 self._forward(msg)
-                self._acknowledge(msg)
+                self._truth = truth_values(msg) or self._truth
                 att = self._measure(msg)
                 if att is None:
+                    continue
+                if not self._is_tick(att.time_s):
+                    self._answer_between()
                     continue
                 if self.autopilot.t0_s is not None and (
                     self.autopilot.flight_time_s(att.time_s) >= until_s
@@ -204,7 +212,6 @@ class FlightLoop:
                     return self.state
                 self._tick(att)
             self.link.keepalive()
-            self._resend_request()
             age_s = time.monotonic() - self._last_tick_wall
             if age_s > limits.attitude_timeout_s and self._last_attitude is not None:
                 self._watch(age_s)
@@ -216,13 +223,25 @@ class FlightLoop:
                                 "is the vision source streaming?")  # fmt: skip
         return self.state
 
+    def run_trajectory(self, duration_s: float) -> FlightState:
+        """Tick through the take-off (if any) and ``duration_s`` of the trajectory's time."""
+        self.run(0.0)  # start-up's ticks, up to the estimate's start
+        plan = self.autopilot.plan
+        if plan is None or self.state == FlightState.DONE:
+            return self.state
+        return self.run(plan.trajectory_start_s + duration_s)
+
     def finish(self) -> FlightState:
-        """Land (if still flying) and wait for the vehicle to disarm (bounded); close the log."""
+        """Land (if still flying) and wait for the vehicle to disarm (bounded); close the log.
+
+        From the ground our own descent lands it (the vehicle's land mode is
+        asked for at touchdown); from the air, the vehicle's land mode at once.
+        """
         self.tracked_to_end = self.state == FlightState.TRACKING
         try:
-            if self.autopilot.end("flight finished") is not None:
+            if self.autopilot.land("flight finished") is not None:
                 self._request(Request.LAND)
-            if self.state == FlightState.LANDING:
+            if self.state in (FlightState.TRACKING, FlightState.LANDING):
                 self.run(math.inf, self.config.land_timeout_s)
                 if self.state != FlightState.DONE:
                     log.warning(
@@ -247,7 +266,8 @@ class FlightLoop:
         """The flight so far as a ``FlightResult`` (its log read back)."""
         return FlightResult(
             record=self.record(), state=self.state, transitions=tuple(self.transitions),
-            tracked_to_end=self.tracked_to_end, setpoints_sent=self.setpoints_sent,
+            tracked_to_end=self.tracked_to_end, landed=self.autopilot.touched_down,
+            setpoints_sent=self.setpoints_sent,
             link_stats=dataclasses.replace(self.link.stats),
             rejected=dict(self.decoder.rejected), filter_rejected=self.autopilot.filter_rejected,
         )  # fmt: skip
@@ -293,6 +313,23 @@ class FlightLoop:
 
     # -- the tick -----------------------------------------------------------------
 
+    def _is_tick(self, time_s: float) -> bool:
+        """Is an ATTITUDE stamped ``time_s`` (vehicle s) the next tick?  Ticks keep the
+        grid of tick 0's time, one period apart, whatever the stream's own spacing."""
+        if time_s < self._next_tick_s - TICK_EARLY * self.dt_s:
+            return False
+        if self._first_tick_s is None:
+            self._first_tick_s = time_s
+        periods = math.floor((time_s - self._first_tick_s) / self.dt_s + TICK_EARLY) + 1
+        self._next_tick_s = self._first_tick_s + periods * self.dt_s
+        return True
+
+    def _answer_between(self) -> None:
+        """An ATTITUDE between ticks: the last setpoint again (a lockstep vehicle waits
+        for an answer to each; a real one only refreshes its setpoint timeout)."""
+        if self._last_setpoint is not None:
+            self.link.send(self._last_setpoint)
+
     def _tick(self, att) -> None:
         started = time.perf_counter()
         self._last_tick_wall = time.monotonic()
@@ -301,9 +338,11 @@ class FlightLoop:
         decision = self.autopilot.step(att.time_s, self._buffer, self._vehicle(0.0))
         self._buffer = []
         # 3. output
+        self._last_setpoint = None  # nothing to repeat once the step sends nothing
         if decision.u is not None:
             sp = self.adapter.setpoint(decision.u, att.values["psi"])
-            self.link.send(encode(sp, self.link.target(), int(att.time_s * 1e6)))
+            self._last_setpoint = encode(sp, self.link.target(), int(att.time_s * 1e6))
+            self.link.send(self._last_setpoint)
             self.setpoints_sent += 1
         # 4. finish
         self.autopilot.finish_tick()
@@ -323,35 +362,14 @@ class FlightLoop:
         )
         self._request(decision.request)
 
-    # -- 5. act: a request's command, resent until acknowledged --------------------
+    # -- 5. act --------------------------------------------------------------------
 
     def _request(self, request: Request | None) -> None:
+        """LAND: the land command, resent by the link until acknowledged; STOP: nothing to
+        send (the setpoints stop and the vehicle's own failsafe acts)."""
         if request == Request.LAND:
             command, params = self.link.land_command()
-            self._pending = _Pending(command, params)
-            self._resend_request()
-        elif request == Request.STOP:
-            self._pending = None  # nothing to send: the vehicle's own failsafe acts
-
-    def _resend_request(self) -> None:
-        p = self._pending
-        if p is None or time.monotonic() < p.next_send_s:
-            return
-        if p.attempts >= COMMAND_ATTEMPTS:
-            log.warning("no COMMAND_ACK for command %d after %d attempts", p.command, p.attempts)
-            self._pending = None
-            return
-        self.link.send_command(p.command, *p.params, confirmation=p.attempts)
-        p.attempts += 1
-        p.next_send_s = time.monotonic() + COMMAND_RETRY_S
-
-    def _acknowledge(self, msg) -> None:
-        p = self._pending
-        if p is None or msg.get_type() != "COMMAND_ACK" or msg.command != p.command:
-            return
-        self._pending = None
-        if msg.result != 0:  # MAV_RESULT_ACCEPTED
-            log.warning("the vehicle refused command %d (MAV_RESULT %d)", p.command, msg.result)
+            self.link.begin_command(command, *params)
 
     # -- 6. log -------------------------------------------------------------------
 
@@ -362,6 +380,8 @@ class FlightLoop:
             *(latest.get(n) for n in MEASURED),
             *([None] * len(self.meta["input_names"]) if d.u is None else d.u.tolist()),
             *d.e_i.tolist(), *d.e_ii.tolist(), str(d.state), tick_us,
+            d.yaw_reference_rad, None if d.phase is None else str(d.phase),
+            *(self._truth.get(n) for n in TRUTH_ORDER),
         ]  # fmt: skip
         self._latest = row
         self._csv.write(row)

@@ -33,7 +33,7 @@ from quadpilot.autopilot.supervisor import DEFAULT_LIMITS, SupervisorLimits
 from quadpilot.link.connection import LinkError, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.profiles import VehicleProfile, profile_for_autopilot
-from quadpilot.link.startup import StartupConfig, needed_streams
+from quadpilot.link.startup import StartupConfig, attitude_request_hz, needed_streams
 from quadpilot.model.frames import wrap_pi
 
 DEFAULT_WINDOW_S = 2.0  # seconds of the vehicle's clock to sample the streams
@@ -238,7 +238,8 @@ def _streams(
         return [Check(f"{name} stream", None, "window 0: not sampled") for name in needed] + [
             Check("vision vs attitude", None, "window 0: not sampled")
         ]
-    link.set_message_rate("ATTITUDE", needed["ATTITUDE"])  # vision streams on its own
+    # vision streams on its own
+    link.set_message_rate("ATTITUDE", attitude_request_hz(link.profile, dt_s))
     decoder = MeasurementDecoder(config.velocity_source)
     times = {name: [] for name in needed}
     rejected = {name: 0 for name in needed}

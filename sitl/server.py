@@ -22,7 +22,9 @@ Clocks:
   is held until a client asks for ATTITUDE.  A client that answers every tick
   exactly once gets the same numbers on every run for a seed.
 * fast — no waiting at all, packets read at ticks (benchmarks).
-While the SITL waits, it repeats HEARTBEAT once per wall second, and a new
+While the SITL waits, it repeats HEARTBEAT once per wall second, and in lockstep
+it sends one at a tick when a wall second has passed without one (a run slower
+than real time still beats at 1 Hz of wall time, as a vehicle does); a new
 client is greeted with a HEARTBEAT at once, so clients can find a paused vehicle.
 
 The personality's Commander (sitl/commander.py) decides every answer; this
@@ -112,6 +114,7 @@ class SitlServer:
         self.dt_s = config.physics_dt_s
         self.step = 0
         self.lockstep_timeouts = 0
+        self._heartbeat_wall_s = -math.inf  # when the last HEARTBEAT to everyone went out
         self.refused_param_sets = 0
         streams = [s for s in STREAMS_BY_NAME.values() if s.name in p.stream_rates]
         self.scheduler = Scheduler(streams, self.params, self.dt_s, p.attitude_timing, config.seed)
@@ -223,6 +226,8 @@ class SitlServer:
     def _at_tick(self) -> None:
         self._gust = self.sensors.gust_accel(1.0 / self.params["SR_ATT_HZ"])
         if self.config.clock == "lockstep" and not self._fc_silent:
+            if time.monotonic() - self._heartbeat_wall_s >= WAIT_HEARTBEAT_S:
+                self._send_heartbeat()
             self._wait_for_answer()
         elif self.config.clock == "fast":
             self._receive()
@@ -323,6 +328,8 @@ class SitlServer:
                 self._send_vision(stream, msg)
                 continue
             self._send(msg, component=self._component(stream))
+            if stream.name == "HEARTBEAT":
+                self._heartbeat_wall_s = time.monotonic()
         return tick
 
     def _send_vision(self, stream, msg) -> None:
@@ -357,6 +364,8 @@ class SitlServer:
 
     def _send_heartbeat(self, to=None) -> None:
         self._send(self.telemetry.build("HEARTBEAT", self.t_s), to)
+        if to is None:
+            self._heartbeat_wall_s = time.monotonic()
 
     def _autopilot_version(self):
         p = self.personality

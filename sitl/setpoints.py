@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from quadpilot.link.setpoints import DIRECT_UNIT_RPM  # the wire's unit, one definition
 from quadpilot.model.airframe import RPM_TO_RAD_S
 from quadpilot.model.fc_kernel import (
     MODE_ATTITUDE,
@@ -46,7 +47,6 @@ from quadpilot.model.fc_kernel import (
 )
 from quadpilot.model.frames import euler_from_quaternion
 
-DIRECT_UNIT_RPM = 1000.0
 DIRECT_MAX = 5.0  # |controls| limit: ±5000 RPM around hover
 QUAT_NORM_TOL = 1e-3
 MAX_RATE_RAD_S = 20.0

@@ -7,19 +7,16 @@ and never delayed or dropped; data[12:] = 0.  Sent every tick just before
 ATTITUDE.  No flight controller sends it (ArduPilot's own SITL sends its
 truth as SIMSTATE, with positions in degE7 — a centimetre, too coarse for
 millimetre metrics), and quadpilot never reads it for control: only the
-flight log's ``truth_`` columns (``quadpilot.flightlog``) take it, so metrics
-of a SITL flight measure where the vehicle was, not where vision said.
+flight log's ``truth_`` columns take it (the contract: ``quadpilot.link.truth``).
 """
 
 from __future__ import annotations
 
+from quadpilot.link.truth import TRUTH_ARRAY_ID, TRUTH_NAME, TRUTH_ORDER
 from quadpilot.model import state as S
 from sitl.vehicle import Vehicle
 from sitl.wire import mavlink
 
-TRUTH_NAME = b"TRUTH"
-TRUTH_ARRAY_ID = 1
-TRUTH_ORDER = ("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi", "P", "Q", "R")
 _LENGTH = 58  # DEBUG_FLOAT_ARRAY.data
 
 
@@ -27,10 +24,5 @@ def truth_message(t_s: float, vehicle: Vehicle):
     values = [float(vehicle.x[S.STATE_NAMES.index(name)]) for name in TRUTH_ORDER]
     data = values + [0.0] * (_LENGTH - len(values))
     return mavlink.MAVLink_debug_float_array_message(
-        round(t_s * 1e6), TRUTH_NAME, TRUTH_ARRAY_ID, data
+        round(t_s * 1e6), TRUTH_NAME.encode(), TRUTH_ARRAY_ID, data
     )
-
-
-def is_truth(msg) -> bool:
-    """Is ``msg`` the simulator's ground truth (not a stream of the stack's)?"""
-    return msg.get_type() == "DEBUG_FLOAT_ARRAY" and msg.array_id == TRUTH_ARRAY_ID

@@ -48,10 +48,13 @@ def committed_gains(airframe):
 
 def _sitl_on(clock: str):
     @contextlib.contextmanager
-    def start(personality: str = "generic", start_z_m: float = SITL_START_Z_M, **params):
+    def start(personality: str = "generic", start_z_m: float = SITL_START_Z_M,
+              on_ground: bool = False, **params):  # fmt: skip
         config = SitlConfig(
-            connection="udpin:127.0.0.1:0", clock=clock, start="hover",
-            start_ned_m=(0.0, 0.0, start_z_m), personality=personality, params=params,
+            connection="udpin:127.0.0.1:0", clock=clock,
+            start="ground" if on_ground else "hover",
+            start_ned_m=(0.0, 0.0, 0.0 if on_ground else start_z_m),
+            personality=personality, params=params,
         )  # fmt: skip
         with running_sitl(config) as (server, client):
             host, port = server.address
@@ -63,7 +66,8 @@ def _sitl_on(clock: str):
 @pytest.fixture
 def lockstep_sitl():
     """``with lockstep_sitl(personality="generic", **params) as (server, client, url)``:
-    a lockstep SITL hovering at SITL_START_Z_M, its client and the URL to fly it."""
+    a lockstep SITL hovering at SITL_START_Z_M (``on_ground=True``: resting on the
+    ground), its client and the URL to fly it."""
     return _sitl_on("lockstep")
 
 

@@ -141,6 +141,16 @@ def test_a_lost_link_back_within_the_bound_resumes_from_a_restarted_estimate(gai
     assert late.state == S.LANDING and late.request == Request.LAND
 
 
+def test_a_resume_with_a_fusion_delay_keeps_fusing_late_vision(gains):
+    ap = Autopilot(gains, "hold", fusion_delay_s=0.05)
+    _fly(ap, 10)
+    t = ap.t0_s + ap.t_s
+    assert ap.step(t, [], VehicleReport(attitude_age_s=0.6)).state == S.ATTITUDE_LOST
+    resumed = _fly(ap, 20, t0_s=t + 0.5, x_m=0.1)  # the reset tick predicts like any other
+    assert [d.state for d in resumed] == [S.TRACKING] * 20
+    assert resumed[-1].estimate[0] == pytest.approx(0.1, abs=0.02)
+
+
 def test_a_vehicle_past_the_tilt_limit_lands(gains):
     ap = _tracking(gains)
     t = _next_t_s(ap)

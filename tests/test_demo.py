@@ -36,6 +36,9 @@ def test_demo_exits_zero_and_writes_plots_and_metrics(demo):
     proc, out = demo
     assert proc.returncode == 0, proc.stderr
     printed = json.loads(proc.stdout)  # --json: exactly one object on stdout
+    transitions = printed.pop("transitions")  # the flight's, with their reasons
+    assert [tr["to"] for tr in transitions] == ["tracking", "landing", "done"]
+    assert all(tr["reason"] for tr in transitions)
     assert set(printed) == METRIC_KEYS
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["metrics"] == printed
@@ -52,7 +55,9 @@ def test_report_reproduces_the_demo_metrics_from_its_log(demo, capsys):
     assert proc.returncode == 0, proc.stderr
     report_dir = out / "report"
     assert main(["report", str(out / "flight.csv"), "--out", str(report_dir), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == json.loads(proc.stdout)
+    flown = json.loads(proc.stdout)
+    del flown["transitions"]  # the flight's own; a log has only its metrics
+    assert json.loads(capsys.readouterr().out) == flown
     assert (report_dir / "tracking_error.png").read_bytes()[:4] == PNG_MAGIC
 
 

@@ -1,9 +1,8 @@
 """Late vision over MAVLink: the lockstep SITL delays its vision messages by
 VIS_LATENCY_MS and stamps them with their capture time; the autopilot, with the
 latency as its fusion delay, fuses them at that time.  Errors are measured against
-the SITL's ground truth (its TRUTH message), since the logged vision is late too."""
-
-import numpy as np
+the SITL's ground truth (its TRUTH message, in the flight log's truth columns), since
+the logged vision is late too."""
 
 from quadpilot.autopilot import Autopilot
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
@@ -11,31 +10,23 @@ from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
 from quadpilot.loop import FlightLoop
 from quadpilot.metrics import tracking_metrics
-from sitl.truth import TRUTH_ORDER
-from sitl.wire import mavlink as M
 
 DURATION_S = 20.0
 WALL_BOUND_S = 120.0
 LATENCY_MS = 60.0
 LATENCY_FACTOR = 1.5  # compensated steady rms vs none, as in-process
 UNCOMPENSATED_WORSE = 3.0
-POSITION = [TRUTH_ORDER.index(n) for n in ("X", "Y", "Z")]
 
 
 def _fly(lockstep_sitl, gains, latency_ms, fusion_delay_s):
-    """Steady metrics of the spiral from the truth; also the estimator's late count."""
-    truth: dict[int, list[float]] = {}
-    with lockstep_sitl(VIS_LATENCY_MS=latency_ms) as (_, client, url):
-
-        def collect(_loop):
-            for msg in client.receive(0.0, only=frozenset({M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY})):
-                truth[msg.time_usec] = [msg.data[i] for i in POSITION]
-
+    """Steady metrics of the spiral from the truth the flight log carries (the SITL's
+    TRUTH message of each tick); also the estimator's late count."""
+    with lockstep_sitl(VIS_LATENCY_MS=latency_ms) as (_, _, url):
         link = VehicleLink(url, SITL)
         link.open(heartbeat_timeout_s=10.0)
         autopilot = Autopilot(gains, "spiral", initial_offset=PAPER_INITIAL_ERROR,
                               fusion_delay_s=fusion_delay_s)  # fmt: skip
-        loop = FlightLoop(link, autopilot, on_tick=collect)
+        loop = FlightLoop(link, autopilot)
         try:
             loop.start()
             loop.run(DURATION_S, WALL_BOUND_S)
@@ -43,13 +34,11 @@ def _fly(lockstep_sitl, gains, latency_ms, fusion_delay_s):
         finally:
             link.close()
     record = loop.record()
+    assert record.metrics_source == "truth"  # every tracked tick has the SITL's truth
     tracking = record.state == "tracking"
     t = record.columns["t_s"][tracking]
-    stamps = np.round((t + autopilot.t0_s) * 1e6).astype(int)
-    known = np.array([s in truth for s in stamps])
-    assert known[1:].all()  # all but the first tick, sent before the client's first read
-    flown = np.array([truth[s] for s in stamps[known]])
-    m = tracking_metrics(t[known], flown, record.series("ref_", "XYZ")[tracking][known])
+    m = tracking_metrics(t, record.series("truth_", "XYZ")[tracking],
+                         record.series("ref_", "XYZ")[tracking])  # fmt: skip
     return m, autopilot.estimator.late
 
 

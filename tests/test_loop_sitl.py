@@ -166,8 +166,7 @@ class _Proxy:
         self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sitl_side.bind(("127.0.0.1", 0))
         self.loop_address = None
-        self.dropping = False
-        self.setpoints_after_drop = 0
+        self.setpoints = 0  # relayed from the loop to the SITL
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._relay, daemon=True)
 
@@ -193,12 +192,11 @@ class _Proxy:
                 msg_id = data[7] | data[8] << 8 | data[9] << 16 if len(data) > 9 else -1
                 if sock is self.loop_side:
                     self.loop_address = addr
-                    if self.dropping and msg_id in _SETPOINT_IDS:
-                        self.setpoints_after_drop += 1
+                    if msg_id in _SETPOINT_IDS:
+                        self.setpoints += 1
                     self.sitl_side.sendto(data, self.sitl_address)
                 elif self.loop_address is not None:
                     if self.drop(msg_id):
-                        self.dropping = True
                         continue
                     self.loop_side.sendto(data, self.loop_address)
 
@@ -229,7 +227,8 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_ga
     lost = [tr for tr in loop.transitions if tr.new == FlightState.ATTITUDE_LOST]
     assert len(lost) == 1 and "no ATTITUDE" in lost[0].reason
     assert loop.setpoints_sent == LOSS_AFTER_TICKS  # each forwarded ATTITUDE answered once
-    assert proxy.setpoints_after_drop == 0
+    # ... and nothing else but start-up's one hover setpoint: none after the loss
+    assert proxy.setpoints == LOSS_AFTER_TICKS + 1
     assert state == FlightState.DONE and not armed  # the SITL's failsafe landed, disarmed it
 
 

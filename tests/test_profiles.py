@@ -1,5 +1,6 @@
 """ArduPilot and PX4 profiles against the SITL personalities over UDP on 127.0.0.1,
-in lockstep: the spiral with the attitude interface, the mode each enters, the
+in lockstep: from the ground, take-off, the spiral with the attitude interface and
+landing, the mode each enters, the
 GUID_OPTIONS trap (preflight names the fix, fly refuses, forcing flies thrust as climb rate),
 PX4's OFFBOARD pre-stream; and the thrust and yaw mapping on their own."""
 
@@ -22,6 +23,7 @@ from quadpilot.link.startup import StartupConfig, start_vehicle
 from quadpilot.loop import FlightLoop, LoopConfig
 from quadpilot.model.inputs import attitude_loop_params
 from quadpilot.preflight import run_preflight
+from quadpilot.reference.plan import Takeoff
 from sitl.setpoints import from_attitude_target
 from sitl.wire import codec
 
@@ -30,6 +32,7 @@ FORCED_S = 6.0
 TRANSIENT_MAX_S = 4.0  # the paper's "≈ 4 s"
 STEADY_MAX_ERROR_M = 0.01  # the paper's "< 1 cm"
 WALL_BOUND_S = 120.0
+TAKEOFF_ALT_M = 2.0  # the spiral descends 1.45 m in 30 s
 FLOAT32_TOL = 1e-6
 PARAMS = {"ardupilot": ARDUPILOT_READY, "px4": PX4_READY}
 PROFILE = {"ardupilot": ARDUPILOT, "px4": PX4}
@@ -61,25 +64,23 @@ def _fly(url, profile, gains, airframe, duration_s, **kw):
     return result, seen
 
 
-# PX4 enters OFFBOARD only on a live setpoint stream and refuses to arm in its boot mode
-# (Hold), so it arms after a pre-stream; a vehicle disarmed at hover falls meanwhile.
-# Real flights start on the ground: this waits for the take-off (issue 12, item 5).
-FROM_THE_GROUND = pytest.mark.xfail(
-    strict=True, reason="issue 12: the PX4 start-up falls from a disarmed hover start"
-)
-
-
-@pytest.mark.parametrize("name", ["ardupilot", pytest.param("px4", marks=FROM_THE_GROUND)])
-def test_each_profile_arms_enters_its_mode_and_flies_the_spiral(
+# Real flights start on the ground: PX4 enters OFFBOARD only on a live setpoint stream
+# and arms there; ArduPilot gives no thrust for ≈ 3 s after arming (the profile's
+# lift-off delay, measured), so the take-off waits that long on the ground.
+@pytest.mark.parametrize("name", ["ardupilot", "px4"])
+def test_each_profile_takes_off_enters_its_mode_flies_the_spiral_and_lands(
     airframe, gains, lockstep_sitl, name
 ):
     profile = PROFILE[name]
-    with lockstep_sitl(name, **PARAMS[name]) as (server, _, url):
-        result, seen = _fly(url, profile, gains, airframe, DURATION_S)
+    takeoff = Takeoff(altitude_m=TAKEOFF_ALT_M, ground_wait_s=profile.liftoff_delay_s)
+    with lockstep_sitl(name, on_ground=True, **PARAMS[name]) as (server, _, url):
+        result, seen = _fly(url, profile, gains, airframe, DURATION_S, takeoff=takeoff)
         armed = server.vehicle.armed
     m = result.record.metrics()
+    assert result.record.metrics_source == "truth"
     assert m.transient_s <= TRANSIENT_MAX_S
     assert m.steady_max_error_m < STEADY_MAX_ERROR_M
+    assert result.tracked_to_end and result.landed  # our descent touched down
     assert profile.setpoint_custom_mode in seen["modes"]  # the heartbeat showed the setpoint mode
     assert result.state == FlightState.DONE and not armed  # landed in its land mode, disarmed
     assert seen["thrust_scale"] == pytest.approx(1.0, abs=FLOAT32_TOL)

@@ -10,6 +10,7 @@ import math
 import pytest
 from pymavlink import mavutil
 
+from quadpilot.link.truth import is_truth
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.frames import quaternion_from_euler
 from quadpilot.model.plant import Plant
@@ -17,7 +18,6 @@ from quadpilot.model.trim import hover_trim
 from sitl.config import SitlConfig
 from sitl.personalities import ardupilot as ap
 from sitl.testing import fetch_params, fly_lockstep, from_fc, running_sitl, set_rates, statustexts
-from sitl.truth import is_truth
 from sitl.wire import mavlink as M
 
 START_Z_M = -1.0

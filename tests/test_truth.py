@@ -17,11 +17,12 @@ from quadpilot.flightlog import (
     read_flight_log,
 )
 from quadpilot.link.measurements import MeasurementDecoder
+from quadpilot.link.truth import TRUTH_NAME, TRUTH_ORDER
 from quadpilot.model import state as S
 from quadpilot.model.frames import quaternion_from_euler
 from sitl.config import SitlConfig
 from sitl.testing import fly_lockstep, running_sitl
-from sitl.truth import TRUTH_NAME, TRUTH_ORDER, truth_message
+from sitl.truth import truth_message
 from sitl.wire import codec
 from sitl.wire import mavlink as M
 
@@ -35,7 +36,7 @@ def test_truth_carries_the_state_in_the_log_order_and_is_no_sensor():
     msg = truth_message(12.345, vehicle)
     decoded = codec(1, 1).decode(bytearray(msg.pack(codec(1, 1))))
     assert decoded.get_type() == "DEBUG_FLOAT_ARRAY"
-    assert decoded.name == TRUTH_NAME.decode() and decoded.time_usec == 12_345_000
+    assert decoded.name == TRUTH_NAME and decoded.time_usec == 12_345_000
     expected = [vehicle.x[S.STATE_NAMES.index(n)] for n in TRUTH_ORDER]
     np.testing.assert_allclose(decoded.data[: len(expected)], expected, rtol=FLOAT32_REL)
     assert not MeasurementDecoder().handles("DEBUG_FLOAT_ARRAY")  # never a sensor

@@ -233,8 +233,8 @@ class Autopilot:
         else:
             self._saturated_since_s = None
         estimate = self.estimator.x_dev + self.gains.trim_state
-        # 4. predict
-        if u is not None and self.state != FlightState.STARTING:
+        # 4. predict (the estimate is flown only while we fly the vehicle)
+        if u is not None and self.state in FLYING:
             self.estimator.predict(u, heading_rad)
         transition = self.transitions[-1] if len(self.transitions) > before else None
         tracking = self.state == FlightState.TRACKING
@@ -311,6 +311,7 @@ class Autopilot:
         for name, value in self._latest.items():
             x16[S.STATE_NAMES.index(name)] = value
         self.estimator.reset(x16, initial_std=self._initial_std)
+        self.estimator.open_tick(self._t_s)  # this tick, which the reset dropped
         self._last_vision_s = self._t_s
 
     def _update(self, measurements: list[Measurement]) -> None:

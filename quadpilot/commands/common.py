@@ -134,7 +134,9 @@ def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl")
     p.add_argument("--vehicle-id", type=ids, default=(1, 1), metavar="SYS,COMP",
                    help="the vehicle's system and component id (default: 1,1)")  # fmt: skip
     p.add_argument("--vision-id", type=ids, metavar="SYS,COMP",
-                   help="the vision source's ids (default: the vehicle's)")  # fmt: skip
+                   help="the vision system's ids (default: the first component of the "
+                        "vehicle's system, other than the flight controller, that sends "
+                        "vision)")  # fmt: skip
 
 
 def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
@@ -146,14 +148,20 @@ def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
 
 
 def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:
-    """The metrics table (and the failsafe transitions), or exactly one JSON object."""
+    """The metrics table and the flight's state transitions, or exactly one JSON object
+    (its ``transitions`` too, when there are any; ``metrics`` None: none to show)."""
     from quadpilot.metrics import format_table
 
     if as_json:
-        json.dump(metrics.to_dict(), sys.stdout)
+        doc = {} if metrics is None else metrics.to_dict()
+        if transitions:
+            doc["transitions"] = [{"t_s": tr.t_s, "from": str(tr.old), "to": str(tr.new),
+                                   "reason": tr.reason} for tr in transitions]  # fmt: skip
+        json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return
-    print(format_table({name: metrics}))
+    if metrics is not None:
+        print(format_table({name: metrics}))
     for tr in transitions:
         print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
 

@@ -39,13 +39,11 @@ def add_arguments(p) -> None:
 
 def start_height_m(trajectory_spec: str, duration_s: float) -> float:
     """Height (m, up) at which the trajectory's lowest point is CLEARANCE_M above ground."""
-    import numpy as np
-
+    from quadpilot.reference.base import depth_below_start_m
     from quadpilot.reference.spec import parse_trajectory
 
     traj = parse_trajectory(trajectory_spec, start_ned_m=(0.0, 0.0, 0.0))
-    lowest_down_m = max(float(traj.position_ned_m(t)[2]) for t in np.linspace(0, duration_s, 301))
-    return max(lowest_down_m, 0.0) + CLEARANCE_M
+    return depth_below_start_m(traj, duration_s) + CLEARANCE_M
 
 
 def start_sitl(args, height_m: float, gains, out_dir: str) -> tuple[subprocess.Popen, int]:

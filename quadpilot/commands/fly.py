@@ -3,14 +3,19 @@
 Connects (pymavlink connection string), waits for the vehicle's heartbeat,
 runs the preflight checks (``quadpilot preflight``) and refuses to arm if one
 fails unless --force, then follows the vehicle profile (ArduPilot: EKF origin,
-GUIDED, arm; PX4: arm, 1.5 s pre-stream, OFFBOARD) and runs the Kalman filter
-and LQ servo at the gain file's rate, ticked by the vehicle's ATTITUDE
-stream.  Failsafes: vision lost → level hold, then land; estimate outside the
-box → land; attitude stream lost → stop commanding; disarmed by someone else
-→ done.  At the end (or on Ctrl-C) it lands and waits for the vehicle to
-disarm.  With --log it writes flight.tlog (all MAVLink traffic) and
-flight.csv (one row per tick); ``quadpilot report DIR/flight.csv`` turns the
-CSV into plots and metrics.  Exits 0 only if the flight tracked to its end.
+GUIDED, arm; PX4: pre-stream, OFFBOARD, arm) and runs the Kalman filter and LQ
+servo at the gain file's rate, ticked by the vehicle's ATTITUDE stream.  From
+the ground (the default) it takes off to --takeoff-alt, flies the trajectory
+for --duration s from there, and lands by its own descent; a vehicle already
+hovering (--start hover) is landed by its land mode.  Failsafes: vision lost
+→ level hold, then land; estimate outside the box, tilt, rate or sustained
+saturation → land; attitude stream lost → stop commanding; disarmed or moved
+out of the setpoint mode by someone else, or silent → done.  At the end (or on
+Ctrl-C) it lands and waits for the vehicle to disarm.  With --log it writes
+flight.tlog (all MAVLink traffic) and flight.csv (one row per tick);
+``quadpilot report DIR/flight.csv`` turns the CSV into plots and metrics.
+Exits 0 only if the flight tracked to its end (and, from the ground, touched
+down).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from quadpilot.commands.common import (
     add_connection_arguments,
     add_flight_arguments,
     add_preflight_arguments,
+    add_reference_arguments,
+    non_negative,
     positive,
 )
 
@@ -33,9 +40,23 @@ BLAS_THREADS = 1  # scripts/bench_loop.py: one thread is faster for the filter's
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_flight_arguments(p, duration_help="seconds of flight time to track")
+    add_flight_arguments(p, duration_help="seconds of the trajectory to fly (after the "
+                         "take-off)")  # fmt: skip
     add_connection_arguments(p)
+    p.add_argument("--start", choices=("ground", "hover"), default="ground",
+                   help="the vehicle rests on the ground: take off first, land by our "
+                        "descent (default); or it already hovers where the trajectory "
+                        "starts (a SITL started at hover)")  # fmt: skip
+    add_reference_arguments(p)
+    p.add_argument("--liftoff-delay", type=non_negative, metavar="S",
+                   help="from the ground: seconds to wait after arming before climbing, "
+                        "while the vehicle's motors spool up (default: the vehicle's; "
+                        "ardupilot 3, measured; px4 and sitl 0)")  # fmt: skip
     add_vision_timeout_argument(p)
+    p.add_argument("--vision-latency-ms", type=non_negative, default=0.0, metavar="MS",
+                   help="how late vision arrives after its capture time: each sample is "
+                        "fused at its timestamp that far behind now (default: 0, on "
+                        "arrival)")  # fmt: skip
     p.add_argument("--log", metavar="DIR", help="write DIR/flight.tlog and DIR/flight.csv")
     p.add_argument("--force", action="store_true",
                    help="arm even if a preflight check fails (you were told why)")  # fmt: skip
@@ -78,16 +99,27 @@ def tune_process() -> None:
     gc.freeze()
 
 
-def report(result, args, name: str) -> int:
-    """Print the metrics of a finished flight; 0 if it tracked to its end, else 1."""
+def report(result, args, name: str, from_ground: bool = False) -> int:
+    """Print the metrics of a finished flight; 0 if it tracked to its end (and, from the
+    ground, touched down), else 1."""
     from quadpilot.commands.common import print_metrics
+    from quadpilot.flightlog import FlightLogError
 
-    print_metrics(name, result.record.metrics(settle_s=args.settle), args.json,
-                  result.transitions)  # fmt: skip
-    if result.tracked_to_end:
-        return 0
-    print(f"flight did not track to its end: {result.end_reason}", file=sys.stderr)
-    return 1
+    try:
+        metrics = result.record.metrics(settle_s=args.settle)
+    except FlightLogError as exc:  # it never flew the trajectory: say how it ended
+        print_metrics(name, None, args.json, result.transitions)
+        print(f"flight did not track its trajectory ({exc}): {result.end_reason}",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    print_metrics(name, metrics, args.json, result.transitions)
+    if not result.tracked_to_end:
+        print(f"flight did not track to its end: {result.end_reason}", file=sys.stderr)
+        return 1
+    if from_ground and not result.landed:
+        print(f"flight tracked but did not touch down: ended {result.state}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def run(args) -> int:
@@ -100,6 +132,8 @@ def run(args) -> int:
     from quadpilot.loop import LoopConfig
     from quadpilot.model.inputs import attitude_loop_params
     from quadpilot.outputs import output_dir
+    from quadpilot.reference.plan import Takeoff
+    from quadpilot.reference.shaping import limits_for
 
     profile = profile_named(args.vehicle)
     if not profile.supports(args.interface):
@@ -111,14 +145,23 @@ def run(args) -> int:
     yaw_gain_1_s = attitude_loop_params(airframe).angle_gain_1_s
     config = LoopConfig(startup=StartupConfig(yaw_gain_1_s=yaw_gain_1_s),
                         forward_vision=args.forward_vision)  # fmt: skip
+    takeoff = None
+    if args.start == "ground":
+        wait_s = profile.liftoff_delay_s if args.liftoff_delay is None else args.liftoff_delay
+        takeoff = Takeoff(altitude_m=args.takeoff_alt, ground_wait_s=wait_s)
     if args.log:
         output_dir(args.log, "--log")
     tune_process()
     result = fly(
         args.connect, gains, args.trajectory, vehicle=profile, duration_s=args.duration,
         log_dir=args.log, limits=SupervisorLimits(vision_timeout_s=args.vision_timeout),
+        takeoff=takeoff,
+        reference_limits=limits_for(gains, tilt_limit_rad=args.tilt_limit,
+                                    horizontal_speed_m_s=args.max_speed),
+        fusion_delay_s=args.vision_latency_ms * 1e-3,
         config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
         busy_poll=args.busy_poll,
     )  # fmt: skip
-    return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink")
+    return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink",
+                  from_ground=args.start == "ground")  # fmt: skip

@@ -20,9 +20,8 @@ import numpy as np
 
 from quadpilot.link.profiles import VehicleProfile
 from quadpilot.link.setpoints import Setpoint
+from quadpilot.model.fc_loop import YAW_LEAD_MAX_RAD  # the FC-loop model flies it too
 from quadpilot.model.frames import wrap_pi
-
-YAW_LEAD_MAX_RAD = 0.5
 
 
 class SetpointAdapter:

@@ -57,6 +57,8 @@ class VehicleProfile:
     yaw_from_quaternion: bool  # yaw rate ignored: type_mask 7, yaw in the quaternion
     yaw_gain_param: str | None = None  # the controller's yaw angle P gain (1/s)
     unused_streams: tuple[str, ...] = ()  # messages to switch off (saves lockstep time)
+    liftoff_delay_s: float = 0.0  # after arming on the ground, no thrust until then
+    attitude_rate_hz: float = 0.0  # ATTITUDE asked at least this fast (0: the loop's rate)
 
     def supports(self, interface: str) -> bool:
         return interface in self.interfaces
@@ -117,6 +119,8 @@ ARDUPILOT = VehicleProfile(
     yaw_from_quaternion=True,
     yaw_gain_param="ATC_ANG_YAW_P",
     unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE"),
+    # Measured: MOT_SPOOL_TIME 0.5 s, then the land detector holds it ≈ 2.5 s more.
+    liftoff_delay_s=3.0,
 )
 
 _PX4_OFFBOARD, _PX4_AUTO, _PX4_LAND = 6, 4, 6
@@ -148,6 +152,9 @@ PX4 = VehicleProfile(
     timeout_default_s=1.0,
     yaw_from_quaternion=False,
     unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE", "LOCAL_POSITION_NED"),
+    # Its ATTITUDE leaves on the estimator's 4 ms grid: 8–16 ms apart when 100 Hz is
+    # asked (measured), every sample at 250 Hz; the loop ticks once per its own period.
+    attitude_rate_hz=250.0,
 )
 
 PROFILES: dict[str, VehicleProfile] = {p.name: p for p in (SITL, ARDUPILOT, PX4)}

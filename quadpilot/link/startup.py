@@ -63,13 +63,19 @@ def needed_streams(dt_s: float, config: StartupConfig) -> dict[str, float]:
             config.velocity_source: vision_hz}  # fmt: skip
 
 
+def attitude_request_hz(profile, dt_s: float) -> float:
+    """The ATTITUDE rate to ask for: the loop's, or the profile's faster one where the
+    stack's stream is coarser than asked (the loop still ticks once per period)."""
+    return max(1.0 / dt_s, profile.attitude_rate_hz)
+
+
 def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> SetpointAdapter:
     """The profile's start-up procedure on an open link; the flight's setpoint adapter."""
     profile = link.profile
     adapter = SetpointAdapter(profile, gains.interface, gains.input_row)
     for name in profile.unused_streams:
         link.set_message_rate(name, 0.0, optional=True)
-    link.set_message_rate("ATTITUDE", 1.0 / gains.dt_s)
+    link.set_message_rate("ATTITUDE", attitude_request_hz(profile, gains.dt_s))
     adapter.thrust_scale = _thrust_scale(link, gains)
     if profile.yaw_from_quaternion and gains.interface != "direct":
         gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)

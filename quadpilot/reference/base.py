@@ -62,6 +62,15 @@ def sample_positions_ned_m(trajectory: Trajectory, t_s: Iterable[float]) -> np.n
     return np.array([trajectory.position_ned_m(t) for t in t_s], dtype=float).reshape(-1, 3)
 
 
+def depth_below_start_m(trajectory: Trajectory, duration_s: float, samples: int = 301) -> float:
+    """How far (m, ≥ 0) the trajectory goes below its start point within ``duration_s``:
+    what a flight from the ground must climb beyond it to keep clear of the ground."""
+    z0 = float(trajectory.position_ned_m(0.0)[2])
+    lowest = max(float(trajectory.position_ned_m(t)[2]) for t in np.linspace(0.0, duration_s,
+                                                                             samples))  # fmt: skip
+    return max(lowest - z0, 0.0)
+
+
 def start_point(kind: str, start_ned_m: Iterable[float]) -> tuple[float, float, float]:
     """A start point as a tuple of three finite floats (a TrajectoryError otherwise)."""
     try:

@@ -2,8 +2,10 @@
 
 Phases, in flight time t (s since the estimate started):
 
-- TAKEOFF (from the ground only): from the ground point g straight up to the
-  trajectory's start height z₀ = p_traj(0)_Z along a quintic smoothstep,
+- TAKEOFF (from the ground only): held at the ground point g for
+  ``ground_wait_s`` (a vehicle whose motors give no thrust yet after arming),
+  then straight up to the trajectory's start height z₀ = p_traj(0)_Z along a
+  quintic smoothstep,
   Z(t) = g_Z + (z₀ − g_Z) σ(t/T), σ(x) = 10x³ − 15x⁴ + 6x⁵, so velocity and
   acceleration start and end at zero; σ's steepest slope is 15/8, so
   T = 15/8 · |z₀ − g_Z| / climb rate keeps the climb within the rate.
@@ -48,12 +50,15 @@ class Takeoff:
     altitude_m: float = 1.0  # the height a trajectory spec is anchored at above the ground
     climb_rate_m_s: float = 0.3  # reference.shaping.MAX_VERTICAL_SPEED_M_S: no faster
     descent_rate_m_s: float = 0.3
+    ground_wait_s: float = 0.0  # on the ground before the climb (the vehicle's spool-up)
 
     def __post_init__(self):
         for name in ("altitude_m", "climb_rate_m_s", "descent_rate_m_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"take-off {name} = {value!r}: must be a positive number")
+        if not (math.isfinite(self.ground_wait_s) and self.ground_wait_s >= 0):
+            raise ValueError(f"take-off ground_wait_s = {self.ground_wait_s!r}: must be >= 0")
 
 
 DEFAULT_TAKEOFF = Takeoff()
@@ -123,14 +128,15 @@ class FlightPlan:
         self._climb = None
         if self.ground_ned_m is not None:
             z0 = float(trajectory.position_ned_m(0.0)[2])
-            self._climb = _Vertical(0.0, self.ground_ned_m[2], z0, takeoff.climb_rate_m_s)
+            self._climb = _Vertical(takeoff.ground_wait_s, self.ground_ned_m[2], z0,
+                                    takeoff.climb_rate_m_s)  # fmt: skip
         self._landing: tuple[_Vertical, np.ndarray] | None = None  # (descent, where)
         self._yaw_rad = self.start_yaw_rad
 
     @property
     def trajectory_start_s(self) -> float:
         """Flight time at which the trajectory's clock starts (the take-off's end)."""
-        return 0.0 if self._climb is None else self._climb.duration_s
+        return 0.0 if self._climb is None else self._climb.t0_s + self._climb.duration_s
 
     @property
     def can_land(self) -> bool:
@@ -162,7 +168,7 @@ class FlightPlan:
         if self._landing is not None and t_s >= self._landing[0].t0_s:
             descent, where = self._landing
             return _straight_up_or_down(where, descent, t_s, self._yaw_rad, Phase.LANDING)
-        if self._climb is not None and t_s < self._climb.duration_s:
+        if self._climb is not None and t_s < self.trajectory_start_s:
             return _straight_up_or_down(self.ground_ned_m, self._climb, t_s, self.start_yaw_rad,
                                         Phase.TAKEOFF)  # fmt: skip
         t = t_s - self.trajectory_start_s
