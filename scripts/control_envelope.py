@@ -139,14 +139,18 @@ def step_table(f: Flights) -> str:
 
 
 def antiwindup_table(f: Flights) -> str:
+    """The yaw reference turns at three times the design's yaw-rate input limit, so the
+    yaw input stays pinned (tests/test_envelope.py flies the same case)."""
     design = "attitude-2int-heading"
     g = f.gains(design)
-    limits = dataclasses.replace(limits_for(g), yaw_rate_rad_s=math.radians(30.0),
-                                 yaw_accel_rad_s2=math.radians(90.0))  # fmt: skip
-    r = f.fly(design, "spiral:yaw_rate=30", reference_limits=limits)
+    turn_rad_s = 3.0 * float(g.servo.input_limits[g.input_row["yaw_rate"]])
+    limits = dataclasses.replace(limits_for(g), yaw_rate_rad_s=turn_rad_s,
+                                 yaw_accel_rad_s2=3.0 * turn_rad_s)  # fmt: skip
+    spec = f"spiral:yaw_rate={math.degrees(turn_rad_s):g}"
+    r = f.fly(design, spec, reference_limits=limits)
     m = r.metrics()
     sat = ", ".join(f"{n} {x:.2f}" for n, x in zip(g.input_names, m.input_saturated_fraction))
-    rows = [[f"`{design}`", "`spiral:yaw_rate=30`, yaw shaped at 30°/s", sat,
+    rows = [[f"`{design}`", f"`{spec}`, yaw shaped at {math.degrees(turn_rad_s):g}°/s", sat,
              _mm(m.steady_max_error_m), _mm(m.steady_rms_error_m)]]  # fmt: skip
     header = ["design", "flight", "saturated fraction per input", "steady max (mm)",
               "steady rms (mm)"]  # fmt: skip
