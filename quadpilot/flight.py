@@ -21,6 +21,7 @@ from quadpilot.errors import UserError
 from quadpilot.gainfile import Gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import PROFILES, VehicleProfile
+from quadpilot.link.signing import SigningKey
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
 from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
@@ -64,13 +65,14 @@ def fly(
     force: bool = False,
     busy_poll: bool = False,
     on_tick: Callable[[FlightLoop], None] | None = None,
+    signing_key: SigningKey | None = None,
 ) -> FlightResult:
     """Connect, preflight, fly ``trajectory`` for ``duration_s`` of flight time, land.
 
     ``preflight_window_s`` None skips the preflight (the demo's own SITL);
     ``on_preflight`` receives the checks (e.g. to print their table).  With
     ``log_dir``, DIR/flight.tlog holds every MAVLink packet and DIR/flight.csv
-    one row per tick.
+    one row per tick.  With ``signing_key`` the link is MAVLink 2 signed.
     """
     profile = profile_named(vehicle)
     config = config or LoopConfig()
@@ -84,7 +86,7 @@ def fly(
     # may come between our commands and their acknowledgements.
     autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
-                       busy_poll=busy_poll)  # fmt: skip
+                       busy_poll=busy_poll, signing_key=signing_key)  # fmt: skip
     loop = None
     try:
         link.open()

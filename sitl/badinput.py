@@ -6,6 +6,11 @@ cannot drown the log).  The counts go out in SYS_STATUS (errors_comm = total,
 errors_count1..4 = malformed, bad CRC, unknown message, out of range or not
 finite; drop_rate_comm = refused share of received packets in 0.01 %), and a
 STATUSTEXT summary at most once per simulated second.
+
+Refusals of well-formed packets are counted and logged the same way, by
+reason (``REFUSALS``: unsigned or wrongly signed while signing is on, from a
+system not in control — sitl/signing.py, sitl/authority.py), but are not
+communication errors: they stay out of SYS_STATUS and the summary.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import logging
 log = logging.getLogger("sitl")
 
 KINDS = ("malformed", "crc", "unknown", "range")
+REFUSALS = ("unsigned", "bad_signature", "not_in_control")
 LOG_FIRST_PER_KIND = 5
 SUMMARY_PERIOD_S = 1.0
 _UINT16_MAX = 65535
@@ -22,7 +28,7 @@ _UINT16_MAX = 65535
 
 class BadInputCounter:
     def __init__(self):
-        self.counts = dict.fromkeys(KINDS, 0)
+        self.counts = dict.fromkeys(KINDS + REFUSALS, 0)
         self.received = 0  # every packet decoded or not
         self.last_reason = ""
         self._reported_total = 0
@@ -30,12 +36,20 @@ class BadInputCounter:
 
     @property
     def total(self) -> int:
-        return sum(self.counts.values())
+        """Bad packets (the KINDS; refusals are counted apart)."""
+        return sum(self.counts[k] for k in KINDS)
+
+    @property
+    def refusals(self) -> dict[str, int]:
+        return {k: self.counts[k] for k in REFUSALS}
 
     def record(self, kind: str, reason: str) -> None:
         self.counts[kind] += 1
-        self.last_reason = reason
         level = logging.WARNING if self.counts[kind] <= LOG_FIRST_PER_KIND else logging.DEBUG
+        if kind in REFUSALS:
+            log.log(level, "refused (%s): %s", kind.replace("_", " "), reason)
+            return
+        self.last_reason = reason
         log.log(level, "dropped %s input: %s", kind, reason)
 
     def summary_due(self, t_s: float) -> str | None:

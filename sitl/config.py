@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from quadpilot.link.signing import SigningKey
 from quadpilot.model.airframe import AirframeError, load_airframe
 from quadpilot.model.fc_loop import FcLoopError, resolve_fc_loop
 from quadpilot.model.plant import DEFAULT_PHYSICS_DT_S
@@ -48,6 +49,10 @@ class SitlConfig:
     component_id: int = 1
     # The attitude loop: a built-in name or an FC-loop file; None: the personality's.
     fc_loop: str | None = None
+    # MAVLink 2 signing (sitl/signing.py): None signs nothing and checks nothing.
+    signing_key: SigningKey | None = None
+    # Systems that may always command, besides the controlling one (sitl/authority.py).
+    allow_sysids: tuple[int, ...] = ()
 
     def __post_init__(self):
         _choice("clock", self.clock, CLOCKS)
@@ -83,7 +88,9 @@ class SitlConfig:
                 f"physics dt {self.physics_dt_s * 1e3:g} ms: the {fc.name} FC loop runs at "
                 f"{fc.loop_rate_hz:g} Hz, so at most {1e3 / fc.loop_rate_hz:g} ms"
             )
-        for name, value in (("system id", self.system_id), ("component id", self.component_id)):
+        allowed = [("allowed system id", v) for v in self.allow_sysids]
+        for name, value in [("system id", self.system_id), ("component id", self.component_id),
+                            *allowed]:  # fmt: skip
             if not 1 <= value <= 255:
                 raise ConfigError(f"{name} {value}: must be in 1..255")
 

@@ -41,12 +41,15 @@ import time
 
 import numpy as np
 
+from quadpilot.link.commands import command_name
+from quadpilot.link.signing import INVALID_SIGNATURE, refusal_kind
 from quadpilot.link.wire import param_id
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.fc_loop import resolve_fc_loop
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
+from sitl.authority import CommandAuthority, classify
 from sitl.badinput import BadInputCounter
 from sitl.battery import Battery
 from sitl.commander import SEVERITY, BadCommand, need_finite
@@ -108,7 +111,8 @@ class SitlServer:
         self._hover_eta = float(np.mean(trim.x[S.ETA]))
         self.sensors = Sensors(self.params, config.seed)
         self.bad = BadInputCounter()
-        self.transport = Transport(config.endpoints(), config.system_id)
+        self.transport = Transport(config.endpoints(), config.system_id, config.signing_key)
+        self.authority = CommandAuthority(config.allow_sysids)
         self.dt_s = config.physics_dt_s
         self.step = 0
         self.lockstep_timeouts = 0
@@ -175,6 +179,11 @@ class SitlServer:
         self.transport.open()
         for line in self.transport.describe():
             log.info("SITL %s link: %s", self.personality.name, line)
+        if self.config.signing_key is not None:
+            log.info("MAVLink 2 signing on (key from %s)", self.config.signing_key.origin)
+        if self.config.allow_sysids:
+            log.info("commands also taken from system %s",
+                     ", ".join(str(i) for i in self.config.allow_sysids))  # fmt: skip
         host, port = self.address  # the readiness line (``demo`` reads it; --ready-file too)
         log.info("SITL %s listening on %s:%d", self.personality.name, host, port)
 
@@ -187,6 +196,13 @@ class SitlServer:
 
     def close(self) -> None:
         self.transport.close()
+        log.info("%s", self.summary())
+
+    def summary(self) -> str:
+        """One line: packets received, dropped as bad, and refused by reason."""
+        refused = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in self.bad.refusals.items())
+        return (f"SITL {self.personality.name}: {self.bad.received} packets in, "
+                f"{self.bad.total} bad; refused: {refused}")  # fmt: skip
 
     def run(self) -> None:
         """Fly until ``duration_s`` of simulated time or ``stop()``."""
@@ -390,21 +406,52 @@ class SitlServer:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             reason = str(getattr(msg, "reason", "bad data"))
+            if reason == INVALID_SIGNATURE:
+                self._refuse_signature(client, bytes(msg.data))
+                return
             self.bad.record("crc" if "CRC" in reason else "malformed", reason)
             return
         if kind.startswith("UNKNOWN"):
             self.bad.record("unknown", f"unknown message {kind.removeprefix('UNKNOWN_')}")
             return
+        self.authority.heard(msg.get_srcSystem())
         handler = self._handlers.get(kind)
         if handler is None:
             return  # a valid message a vehicle does not act on (HEARTBEAT, ...)
         target = getattr(msg, "target_system", 0)
         if target not in (0, self.config.system_id):
             return  # for another vehicle on the link
+        if not self._permitted(client, kind, msg):
+            return
         if self._fc_silent and kind != "SET_ATTITUDE_TARGET":
             return  # rebooting: nobody listens (setpoints still answer a lockstep tick)
         handler(client, msg)
         self._report_events()
+
+    def _refuse_signature(self, client, packet: bytes) -> None:
+        v2 = len(packet) > 9 and packet[0] == M.PROTOCOL_MARKER_V2
+        what = (f"message {packet[7] | packet[8] << 8 | packet[9] << 16} from system "
+                f"{packet[5]} component {packet[6]}") if v2 else "a MAVLink 1 packet"  # fmt: skip
+        kind = refusal_kind(packet)
+        detail = "no signature" if kind == "unsigned" else "wrong signature or replayed"
+        self.bad.record(kind, f"{what} on {client.name}: {detail}")
+
+    def _permitted(self, client, kind: str, msg) -> bool:
+        """The command-source policy (sitl/authority.py); a refused command is DENIED."""
+        name = param_id(msg.param_id) if kind == "PARAM_SET" else None
+        sender = msg.get_srcSystem()
+        if self.authority.permits(sender, classify(kind, msg, name)):
+            return True
+        command = kind in ("COMMAND_LONG", "COMMAND_INT")
+        what = (f"{kind} {command_name(msg.command)}" if command
+                else f"PARAM_SET {name}" if name is not None else kind)  # fmt: skip
+        self.bad.record("not_in_control", f"{what} from system {sender}: system "
+                        f"{self.authority.controller} is in control")  # fmt: skip
+        if command:
+            self._ack(msg.command, M.MAV_RESULT_DENIED, msg, client)
+        elif kind == "SET_MODE":
+            self._ack(self.commander.set_mode_ack_command, M.MAV_RESULT_DENIED, msg, client)
+        return False
 
     def _on_setpoint(self, client, msg) -> None:
         try:

@@ -22,6 +22,7 @@ UDP datagrams are parsed one by one (MAVLink over UDP never splits a packet),
 so a truncated or garbled datagram cannot corrupt the next; a TCP connection
 is a byte stream parsed across reads.  A UDP client that has sent nothing for
 CLIENT_SILENT_S wall seconds is dropped (a fixed ``udpout`` peer never is).
+With a signing key every link signs and checks signatures (sitl/signing.py).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import select
 import socket
 import time
 
+from sitl.signing import signing_codec
 from sitl.wire import codec, mavlink
 
 log = logging.getLogger("sitl")
@@ -110,11 +112,14 @@ class Client:
 class Transport:
     """The vehicle's sockets: decodes what arrives, sends to every client or to one."""
 
-    def __init__(self, endpoints, system_id: int):
+    def __init__(self, endpoints, system_id: int, signing_key=None):
+        """``signing_key`` (a quadpilot.link.signing.SigningKey): sign every packet out and
+        refuse unsigned or wrongly signed ones in (sitl/signing.py)."""
         self.endpoints = list(endpoints)
         self.system_id = system_id
+        self._signing_key = signing_key
         self._encoders: dict[int, mavlink.MAVLink] = {}
-        self._decoder = codec(0, 0)
+        self._decoder = self._codec(0, 0)
         self._udp: list[tuple[Endpoint, socket.socket]] = []
         self._listeners: list[tuple[Endpoint, socket.socket]] = []
         self._bound: list[tuple[Endpoint, tuple[str, int]]] = []
@@ -235,7 +240,7 @@ class Transport:
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             client = Client(f"tcp {addr[0]}:{addr[1]}", conn, None, last_heard_s=now)
-            client.parser = codec(0, 0)
+            client.parser = self._codec(0, 0)
             self.clients.append(client)
             out.append((client, [], True))
 
@@ -283,10 +288,15 @@ class Transport:
 
     # -- outgoing -------------------------------------------------------------------
 
+    def _codec(self, system_id: int, component_id: int) -> mavlink.MAVLink:
+        if self._signing_key is None:
+            return codec(system_id, component_id)
+        return signing_codec(system_id, component_id, self._signing_key)
+
     def _encoder(self, component_id: int) -> mavlink.MAVLink:
         enc = self._encoders.get(component_id)
         if enc is None:
-            enc = self._encoders[component_id] = codec(self.system_id, component_id)
+            enc = self._encoders[component_id] = self._codec(self.system_id, component_id)
         return enc
 
     def send(self, msg, component_id: int, to: Client | None = None) -> None:

@@ -121,6 +121,22 @@ def add_reference_arguments(p: argparse.ArgumentParser) -> None:
                    f"trajectory there (default: {DEFAULT_TAKEOFF.altitude_m:g})")  # fmt: skip
 
 
+def signing_key_file(path: str):
+    """The SigningKey in a key file (quadpilot/link/signing.py), read while parsing."""
+    from quadpilot.link.signing import SigningKeyError, load_signing_key
+
+    try:
+        return load_signing_key(path)
+    except SigningKeyError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_signing_argument(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--signing-key", type=signing_key_file, metavar="FILE",
+                   help=f"MAVLink 2 signing: {what}; FILE holds the 32-byte key as 32 raw "
+                        "bytes or 64 hex digits (default: no signing)")  # fmt: skip
+
+
 def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl") -> None:
     """Where the vehicle is and who it is (fly, preflight)."""
     from quadpilot.link.profiles import KNOWN_VEHICLES
@@ -135,6 +151,9 @@ def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl")
                    help="the vehicle's system and component id (default: 1,1)")  # fmt: skip
     p.add_argument("--vision-id", type=ids, metavar="SYS,COMP",
                    help="the vision source's ids (default: the vehicle's)")  # fmt: skip
+    add_signing_argument(
+        p, "sign every packet to the vehicle and take only packets signed with the same key"
+    )
 
 
 def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:

@@ -119,6 +119,6 @@ def run(args) -> int:
         log_dir=args.log, limits=SupervisorLimits(vision_timeout_s=args.vision_timeout),
         config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
-        busy_poll=args.busy_poll,
+        busy_poll=args.busy_poll, signing_key=args.signing_key,
     )  # fmt: skip
     return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink")

@@ -41,7 +41,7 @@ def run(args) -> int:
         _, gains = load_design(args.airframe, interface="attitude", n_integrators=2)
     any_stack = dataclasses.replace(profile_named(args.vehicle or "sitl"), autopilot=None)
     with VehicleLink(args.connect, any_stack, vehicle_id=args.vehicle_id,
-                     vision_id=args.vision_id) as link:  # fmt: skip
+                     vision_id=args.vision_id, signing_key=args.signing_key) as link:  # fmt: skip
         link.open()
         checks = run_preflight(link, gains, vehicle=args.vehicle, window_s=args.window)
     print_checks(checks)

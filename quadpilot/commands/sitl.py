@@ -10,7 +10,14 @@ vehicle parameters that clients may read and set over MAVLink.
 Readiness: once listening it logs one line per link and, with
 ``--ready-file PATH``, writes PATH (JSON: ``{"personality": ..., "address":
 [host, port], "links": [{"kind", "host", "port", "label"[, "peer"]}, ...]}``,
-``address`` being the first link's bound address) for a parent process.
+``address`` being the first link's bound address, ``signed``: signing on) for
+a parent process.  On exit it logs one summary line: packets in, bad packets,
+and refusals by reason (unsigned, bad signature, not in control).
+
+Security: with ``--signing-key FILE`` every packet is signed and unsigned or
+wrongly signed ones are refused (sitl/signing.py); with or without it, only
+the controlling system (the first to arm, change mode or send a setpoint)
+and ``--allow-sysid`` systems may change the vehicle (sitl/authority.py).
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import argparse
 import math
 
 from quadpilot.cli import UserError
+from quadpilot.commands.common import add_signing_argument
 
 HELP = "run the simulated MAVLink vehicle (real time or lockstep)"
 
@@ -197,6 +205,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         help="MAVLink system id of the vehicle (default: %(default)s)",
     )
+    add_signing_argument(
+        parser,
+        "sign every packet and refuse unsigned or wrongly signed "
+        "ones (only RADIO_STATUS and RADIO may come unsigned, as ArduPilot)",
+    )
+    a(
+        "--allow-sysid",
+        type=int,
+        action="append",
+        default=[],
+        metavar="N",
+        help="repeatable: system N may always arm, change modes and parameters and send "
+        "setpoints; otherwise only the first system to arm, change mode or send a setpoint "
+        "may, and others are refused and counted (default: none)",
+    )
     a(
         "--log-level",
         choices=("debug", "info", "warning"),
@@ -257,7 +280,8 @@ def build_config(args: argparse.Namespace):
             start=args.start, start_ned_m=start_ned, start_yaw_rad=math.radians(args.start_yaw_deg),
             seed=args.seed, personality=args.personality, airframe_path=args.airframe,
             noise=args.noise, wind=args.wind, params=params, duration_s=args.duration,
-            system_id=args.sysid, fc_loop=args.fc_loop,
+            system_id=args.sysid, fc_loop=args.fc_loop, signing_key=args.signing_key,
+            allow_sysids=tuple(args.allow_sysid),
         )  # fmt: skip
     except ConfigError as exc:
         raise UserError(str(exc)) from None
@@ -296,7 +320,7 @@ def _write_ready_file(path: str, server) -> None:
     import os
 
     record = {"personality": server.personality.name, "address": list(server.address),
-              "links": server.links()}  # fmt: skip
+              "links": server.links(), "signed": server.config.signing_key is not None}  # fmt: skip
     tmp = f"{path}.tmp"
     try:
         with open(tmp, "w") as f:

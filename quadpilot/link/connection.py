@@ -56,7 +56,7 @@ from quadpilot.link.commands import (
 )
 from quadpilot.link.params import ParamEncoding, ParamEncodingError, ParamValue
 from quadpilot.link.profiles import VehicleProfile
-from quadpilot.link.signing import SigningKey
+from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, refusal_kind
 from quadpilot.link.throttle import WarningThrottle
 from quadpilot.link.vision_source import (
     FLIGHT_CONTROLLER,
@@ -88,8 +88,6 @@ DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
-_INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason
-_MAVLINK2_SIGNED_FLAG = 0x01
 
 
 def message_id(name: str) -> int:
@@ -453,16 +451,14 @@ class VehicleLink:
 
     def _reject_bad_data(self, msg) -> None:
         reason = getattr(msg, "reason", "")
-        if reason != _INVALID_SIGNATURE:
+        if reason != INVALID_SIGNATURE:
             self.stats.garbage += 1
             self._warn.warn("garbage", "dropped undecodable MAVLink data: %s", reason)
             return
         data = bytes(msg.data)
-        signed = len(data) > 2 and data[0] == M.PROTOCOL_MARKER_V2 and (
-            data[2] & _MAVLINK2_SIGNED_FLAG)  # fmt: skip
         sender = f"{data[5]},{data[6]}" if len(data) > 6 and data[0] == M.PROTOCOL_MARKER_V2 \
             else "?"  # fmt: skip
-        if signed:
+        if refusal_kind(data) == "bad_signature":
             self.stats.bad_signature += 1
             self._warn.warn("bad_signature", "refused a packet from %s with a wrong signature "
                             "(another key, or a replayed timestamp)", sender)  # fmt: skip

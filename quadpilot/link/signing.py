@@ -23,6 +23,9 @@ from quadpilot.errors import UserError
 
 KEY_BYTES = 32
 MAX_FILE_BYTES = 4 * KEY_BYTES  # hex with generous whitespace
+INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason for a refused packet
+_MAVLINK2_MARKER = 0xFD
+_SIGNED_FLAG = 0x01  # MAVLINK_IFLAG_SIGNED in the incompatibility flags
 
 
 class SigningKeyError(UserError):
@@ -56,3 +59,11 @@ def load_signing_key(path: str) -> SigningKey:
         return SigningKey(bytes.fromhex(text.decode("ascii")), path)
     raise SigningKeyError(f"signing key {path}: {len(data)} bytes; expected {KEY_BYTES} bytes "
                           f"of binary or {2 * KEY_BYTES} hex digits")  # fmt: skip
+
+
+def refusal_kind(packet: bytes) -> str:
+    """Why signing refused a packet (the bytes of pymavlink's "Invalid signature"
+    BAD_DATA): "bad_signature" if it carries a signature (another key, or a replayed
+    timestamp), "unsigned" if it carries none."""
+    signed = len(packet) > 2 and packet[0] == _MAVLINK2_MARKER and packet[2] & _SIGNED_FLAG
+    return "bad_signature" if signed else "unsigned"
