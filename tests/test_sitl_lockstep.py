@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from quadpilot.model.frames import quaternion_from_euler
-from sitl.client import SitlClient
+from sitl.client import CLIENT_SYSTEM_ID, SitlClient
 from sitl.config import SitlConfig
 from sitl.testing import fly_lockstep, running_sitl
 from sitl.wire import codec
@@ -60,7 +60,9 @@ class _Fuzzer:
 
     def __init__(self, server, flyer: SitlClient, seed: int):
         self.rng = np.random.default_rng(seed)
-        self.mav = codec(200, 1)
+        # As the flying system: a stranger's packets are refused before their values are
+        # read (sitl/authority.py, tests/test_sitl_security.py).
+        self.mav = codec(CLIENT_SYSTEM_ID, 1)
         self.flyer = flyer
         self.intruder = SitlClient(server.address)
         self.intruder.open()

@@ -17,7 +17,9 @@ the key cannot reach a log by accident.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import string
+import struct
 
 from quadpilot.errors import UserError
 
@@ -26,6 +28,8 @@ MAX_FILE_BYTES = 4 * KEY_BYTES  # hex with generous whitespace
 INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason for a refused packet
 _MAVLINK2_MARKER = 0xFD
 _SIGNED_FLAG = 0x01  # MAVLINK_IFLAG_SIGNED in the incompatibility flags
+SIGNATURE_BYTES = 6
+NEW_STREAM_SLACK = 6000 * 1000  # a new stream may start up to 60 s (10 µs units) behind us
 
 
 class SigningKeyError(UserError):
@@ -67,3 +71,30 @@ def refusal_kind(packet: bytes) -> str:
     timestamp), "unsigned" if it carries none."""
     signed = len(packet) > 2 and packet[0] == _MAVLINK2_MARKER and packet[2] & _SIGNED_FLAG
     return "bad_signature" if signed else "unsigned"
+
+
+def check_signature(signing, packet, src_system: int, src_component: int) -> bool:
+    """Is a signed packet ours and new?  ``signing`` is a pymavlink ``MAVLinkSigning``.
+
+    pymavlink's ``MAVLink.check_signature`` in the MAVLink C library's order
+    (``mavlink_signature_check``): the signature first, then the stream's
+    timestamp, recorded only for a packet that passed.  pymavlink (2.4.50)
+    records the timestamp before comparing signatures, so one wrongly signed
+    packet with a far-future timestamp under a sender's ids would lock that
+    sender out.  Install it on a codec with ``mav.check_signature =
+    functools.partial(check_signature, mav.signing)``.
+    """
+    digest = hashlib.sha256(signing.secret_key + bytes(packet[:-SIGNATURE_BYTES])).digest()
+    if digest[:SIGNATURE_BYTES] != bytes(packet[-SIGNATURE_BYTES:]):
+        return False
+    low, high = struct.unpack("<IH", bytes(packet[-12:-6]))
+    timestamp = low + (high << 32)
+    stream = (packet[-13], src_system, src_component)  # (link id, system, component)
+    last = signing.stream_timestamps.get(stream)
+    if last is not None and timestamp <= last:
+        return False  # replayed or out of order
+    if last is None and timestamp + NEW_STREAM_SLACK < signing.timestamp:
+        return False  # a new stream starting in the past: a recording replayed
+    signing.stream_timestamps[stream] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return True
