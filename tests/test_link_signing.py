@@ -6,6 +6,7 @@ the vehicle, and ``VehicleLink`` took no key.
 
 import logging
 import secrets
+import time
 
 import pytest
 from fake_vehicle import ANY_STACK, FakeVehicle, poll_until, signed_codec
@@ -66,6 +67,32 @@ def test_unsigned_and_wrongly_signed_packets_are_refused_and_counted(tmp_path):
             assert (link.stats.unsigned, link.stats.bad_signature) == (1, 1)
         finally:
             link.close()
+
+
+def test_a_forged_far_future_packet_does_not_lock_the_vehicle_out(tmp_path):
+    """pymavlink records a stream's timestamp before it compares signatures; with that
+    order one forged packet under the vehicle's ids, dated months ahead, makes every
+    genuine packet after it look replayed."""
+    key = load_signing_key(_key_file(tmp_path, SEED_KEY))
+    with FakeVehicle(key=SEED_KEY) as fake:
+        link = VehicleLink(fake.url, ANY_STACK, signing_key=key)
+        link.open(heartbeat_timeout_s=OPEN_S)
+        try:
+            forger = signed_codec(secrets.token_bytes(32))  # the vehicle's ids and link id
+            forger.signing.timestamp = fake.mav.signing.timestamp + 10**12  # 4 months on
+            fake.send(M.MAVLink_attitude_message(5, 1.0, 1.0, 0, 0, 0, 0), codec=forger)
+            fake.send(M.MAVLink_attitude_message(6, 0.1, 0, 0, 0, 0, 0))
+            got, deadline = [], time.monotonic() + OPEN_S
+            while time.monotonic() < deadline and 6 not in _attitude_stamps(got):
+                got += link.poll(0.05)
+        finally:
+            link.close()
+    assert link.stats.bad_signature == 1
+    assert _attitude_stamps(got) == [6]
+
+
+def _attitude_stamps(msgs) -> list[int]:
+    return [m.time_boot_ms for m in msgs if m.get_type() == "ATTITUDE"]
 
 
 def test_an_unsigned_vehicle_is_not_taken_for_ours(tmp_path):

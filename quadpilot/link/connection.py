@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import logging
 import math
 import select
@@ -56,7 +57,7 @@ from quadpilot.link.commands import (
 )
 from quadpilot.link.params import ParamEncoding, ParamEncodingError, ParamValue
 from quadpilot.link.profiles import VehicleProfile
-from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, refusal_kind
+from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, check_signature, refusal_kind
 from quadpilot.link.throttle import WarningThrottle
 from quadpilot.link.vision_source import (
     FLIGHT_CONTROLLER,
@@ -229,6 +230,8 @@ class VehicleLink:
         if self._signing_key is not None:
             # No allow_unsigned_callback: pymavlink refuses every unsigned packet.
             self._conn.setup_signing(self._signing_key.secret, sign_outgoing=True)
+            mav = self._conn.mav  # checked in the C library's order (link.signing)
+            mav.check_signature = functools.partial(check_signature, mav.signing)
             log.info("MAVLink 2 signing on (key from %s)", self._signing_key.origin)
         if self.tlog_path:
             self._tlog = open(self.tlog_path, "wb")  # noqa: SIM115 — closed in close()
