@@ -100,4 +100,22 @@ asked) the clock is held; fast — never waits.  Details: sitl/server.py.
 Bad input — undecodable bytes, wrong CRC, unknown message ids, out-of-range or
 non-finite fields — is dropped, counted (SYS_STATUS), logged in one line and
 summarized by STATUSTEXT; it never changes the vehicle.
+
+Who may command (sitl/authority.py; the SITL's own rule, the real stacks have
+none).  The first system to arm or disarm, change mode, land, take off,
+reboot or send a setpoint or MANUAL_CONTROL controls the vehicle; after that,
+changes (those, every other non-read-only command, PARAM_SET of a vehicle
+parameter, SET_GPS_GLOBAL_ORIGIN, SETUP_SIGNING, stream rates) are taken only
+from it and from ``--allow-sysid`` systems: from anyone else a command is
+answered DENIED, anything else dropped, and counted.  Reading (parameters,
+REQUEST_MESSAGE, capabilities), TIMESYNC and PARAM_SET of a simulation
+parameter (NOISE_*, WIND_*, VIS_*, LOCKSTEP_WAIT_S) stay open to every system;
+a controller silent for 10 wall seconds loses control.
+
+Signing (sitl/signing.py).  With ``--signing-key FILE`` every packet out is
+MAVLink 2 signed and every packet in must be signed with that key (only
+RADIO_STATUS and RADIO may come unsigned, as in ArduPilot); refusals are
+counted as unsigned or bad signature.  SETUP_SIGNING sets a new key (all
+zero: signing off) on every link at once.  The key is never logged.  The
+summary line at exit counts packets in, bad packets and refusals by reason.
 """

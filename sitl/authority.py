@@ -16,7 +16,7 @@ a refused setpoint or PARAM_SET without an answer).
   does not claim it, so the companion that flies still can.
 * Controlled (from the controller and the allowed only, once claimed): the
   claiming messages, every COMMAND_LONG/INT that is not read-only,
-  PARAM_SET of a vehicle parameter, SET_GPS_GLOBAL_ORIGIN and stream-rate
+  PARAM_SET of a vehicle parameter, SET_GPS_GLOBAL_ORIGIN, SETUP_SIGNING and stream-rate
   requests (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM): the SITL's rates are
   shared by every link, so another system's request would change the
   controller's streams (a real stack keeps rates per link).
@@ -47,7 +47,8 @@ _READ_ONLY_COMMANDS = frozenset({
 _CLAIMING_MESSAGES = frozenset({
     "SET_MODE", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET", "MANUAL_CONTROL",
 })  # fmt: skip
-_CONTROLLED_MESSAGES = frozenset({"SET_GPS_GLOBAL_ORIGIN", "REQUEST_DATA_STREAM"})
+_CONTROLLED_MESSAGES = frozenset({"SET_GPS_GLOBAL_ORIGIN", "REQUEST_DATA_STREAM",
+                                  "SETUP_SIGNING"})  # fmt: skip
 _SIM_PARAM_NAMES = frozenset(spec.name for spec in SIM_PARAMS)
 
 OPEN, CONTROLLED, CLAIMING = "open", "controlled", "claiming"

@@ -30,6 +30,10 @@ module decodes, routes and sends.  A reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 param1 1, disarmed) rebuilds the vehicle's state where it stands: boot time,
 mode, origin, home, stream rates, reboot-only parameters; the flight
 controller is silent for REBOOT_SILENT_S (the vision system keeps sending).
+
+Before a message reaches its handler, signing (sitl/signing.py, in the
+transport's codecs) and the command-source policy (sitl/authority.py) have
+passed it; their refusals are counted by reason in ``bad.refusals``.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import time
 import numpy as np
 
 from quadpilot.link.commands import command_name
-from quadpilot.link.signing import INVALID_SIGNATURE, refusal_kind
+from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, refusal_kind
 from quadpilot.link.wire import param_id
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
@@ -141,6 +145,7 @@ class SitlServer:
             "SET_GPS_GLOBAL_ORIGIN": self._on_set_origin,
             "MANUAL_CONTROL": self._on_manual_control,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
 
     def _boot(self, x0, t_s: float) -> None:
@@ -201,8 +206,9 @@ class SitlServer:
     def summary(self) -> str:
         """One line: packets received, dropped as bad, and refused by reason."""
         refused = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in self.bad.refusals.items())
+        signing = "on" if self.transport.signed else "off"
         return (f"SITL {self.personality.name}: {self.bad.received} packets in, "
-                f"{self.bad.total} bad; refused: {refused}")  # fmt: skip
+                f"{self.bad.total} bad; signing {signing}; refused: {refused}")  # fmt: skip
 
     def run(self) -> None:
         """Fly until ``duration_s`` of simulated time or ``stop()``."""
@@ -484,6 +490,17 @@ class SitlServer:
         self._report_events()
         if answer:
             self._send(self.telemetry.build("GPS_GLOBAL_ORIGIN", self.t_s))
+
+    def _on_setup_signing(self, client, msg) -> None:
+        sender = msg.get_srcSystem()
+        secret = bytes(msg.secret_key)
+        if not any(secret) and msg.initial_timestamp == 0:
+            self.transport.set_signing_key(None)
+            log.info("MAVLink 2 signing off (SETUP_SIGNING from system %d)", sender)
+            return
+        key = SigningKey(secret, f"SETUP_SIGNING from system {sender}")
+        self.transport.set_signing_key(key, msg.initial_timestamp)
+        log.info("MAVLink 2 signing on (key from %s)", key.origin)
 
     def _on_timesync(self, client, msg) -> None:
         if msg.tc1 == 0:

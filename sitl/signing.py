@@ -13,6 +13,13 @@ unsigned, including a HEARTBEAT from an unknown sender, is refused and
 counted, because an unsigned heartbeat is what an attacker would send
 first.  (The sender still receives the telemetry: signing authenticates, it
 does not hide.)
+
+SETUP_SIGNING (MAVLink's key provisioning) is taken as ArduPilot takes it
+(GCS_Signing.cpp ``handle_setup_signing``): the new key and initial
+timestamp at once on every link; an all-zero key with timestamp 0 turns
+signing off.  With signing on it can only come signed with the current key;
+the command-source policy (sitl/authority.py) limits it to the controlling
+system either way.
 """
 
 from __future__ import annotations
@@ -40,10 +47,22 @@ def _accept_unsigned(mav, msg_id: int) -> bool:
 def signing_codec(system_id: int, component_id: int, key: SigningKey) -> mavlink.MAVLink:
     """As ``sitl.wire.codec`` (never raises on bad bytes), signing with ``key``."""
     mav = codec(system_id, component_id)
+    use_key(mav, key)
+    return mav
+
+
+def use_key(mav: mavlink.MAVLink, key: SigningKey | None, timestamp: int = 0) -> None:
+    """Sign and check with ``key`` from now on (None: neither), the signing clock at
+    ``timestamp`` or the wall clock, whichever is later; streams seen stay known, so
+    their old packets stay refused."""
+    if key is None:
+        mav.signing.secret_key = None
+        mav.signing.sign_outgoing = False
+        mav.signing.allow_unsigned_callback = None
+        return
     mav.signing.secret_key = key.secret
     mav.signing.sign_outgoing = True
     mav.signing.link_id = 0
-    mav.signing.timestamp = signing_timestamp()
+    mav.signing.timestamp = max(mav.signing.timestamp, timestamp, signing_timestamp())
     mav.signing.allow_unsigned_callback = _accept_unsigned
     mav.check_signature = functools.partial(check_signature, mav.signing)
-    return mav

@@ -33,8 +33,9 @@ import logging
 import select
 import socket
 import time
+from collections.abc import Iterator
 
-from sitl.signing import signing_codec
+from sitl.signing import signing_codec, use_key
 from sitl.wire import codec, mavlink
 
 log = logging.getLogger("sitl")
@@ -195,26 +196,26 @@ class Transport:
         readable, _, _ = select.select(self._readable_socks(), [], [], max(0.0, timeout_s))
         return bool(readable)
 
-    def receive(self) -> list[tuple[Client, list, bool]]:
-        """Everything waiting now: (client, decoded messages, new client?).
+    def receive(self) -> Iterator[tuple[Client, list, bool]]:
+        """Everything waiting now: (client, decoded messages, new client?), datagram by
+        datagram, each decoded only when asked for — after the caller acted on the one
+        before, so a new signing key applies from the next packet on.
 
         Decoded messages include ``MAVLink_bad_data`` for garbage; a UDP datagram
         that ends in a partial packet adds one bad_data for the leftover bytes.
         """
         now = time.monotonic()
-        out = []
         for _, sock in self._udp:
-            self._receive_udp(sock, now, out)
+            yield from self._receive_udp(sock, now)
         for ep, listener in self._listeners:
-            self._accept(ep, listener, now, out)
+            yield from self._accept(ep, listener, now)
         for client in [c for c in self.clients if c.addr is None]:
-            self._receive_tcp(client, now, out)
+            yield from self._receive_tcp(client, now)
         if now >= self._next_prune_s:
             self._prune(now)
             self._next_prune_s = now + 1.0
-        return out
 
-    def _receive_udp(self, sock, now: float, out: list) -> None:
+    def _receive_udp(self, sock, now: float):
         while True:
             try:
                 data, addr = sock.recvfrom(_MAX_DATAGRAM)
@@ -229,9 +230,9 @@ class Transport:
                 client = Client(f"udp {addr[0]}:{addr[1]}", sock, addr)
                 self.clients.append(client)
             client.last_heard_s = now
-            out.append((client, self._decode_datagram(data), new))
+            yield client, self._decode_datagram(data), new
 
-    def _accept(self, ep: Endpoint, listener, now: float, out: list) -> None:
+    def _accept(self, ep: Endpoint, listener, now: float):
         while True:
             try:
                 conn, addr = listener.accept()
@@ -242,9 +243,9 @@ class Transport:
             client = Client(f"tcp {addr[0]}:{addr[1]}", conn, None, last_heard_s=now)
             client.parser = self._codec(0, 0)
             self.clients.append(client)
-            out.append((client, [], True))
+            yield client, [], True
 
-    def _receive_tcp(self, client: Client, now: float, out: list) -> None:
+    def _receive_tcp(self, client: Client, now: float):
         chunks = []
         while True:
             try:
@@ -260,7 +261,7 @@ class Transport:
             chunks.append(data)
         if chunks:
             client.last_heard_s = now
-            out.append((client, list(client.parser.parse_buffer(b"".join(chunks)) or []), False))
+            yield client, list(client.parser.parse_buffer(b"".join(chunks)) or []), False
 
     def _decode_datagram(self, data: bytes) -> list:
         dec = self._decoder
@@ -287,6 +288,17 @@ class Transport:
             client.sock.close()
 
     # -- outgoing -------------------------------------------------------------------
+
+    def set_signing_key(self, key, timestamp: int = 0) -> None:
+        """Sign and check with ``key`` from now on, on every link (None: signing off)."""
+        self._signing_key = key
+        parsers = [c.parser for c in self.clients if c.parser is not None]
+        for mav in [self._decoder, *self._encoders.values(), *parsers]:
+            use_key(mav, key, timestamp)
+
+    @property
+    def signed(self) -> bool:
+        return self._signing_key is not None
 
     def _codec(self, system_id: int, component_id: int) -> mavlink.MAVLink:
         if self._signing_key is None:

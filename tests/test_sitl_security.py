@@ -237,6 +237,8 @@ def test_a_foreign_system_cannot_disarm_land_set_parameters_or_inject_setpoints(
     sent = [0]
 
     def attack(server, loop):
+        if attacker:
+            seen.extend(attacker[0].received())  # every tick: its socket never overflows
         if loop.ticks - 1 not in INJECT_TICKS:
             return
         if not attacker:
@@ -244,7 +246,6 @@ def test_a_foreign_system_cannot_disarm_land_set_parameters_or_inject_setpoints(
         for msg in _takeover(loop.t_s):
             attacker[0].send(msg)
             sent[0] += 1
-        seen.extend(attacker[0].received())
 
     try:
         _, _, clean, _ = _fly(_config(), gains)
@@ -326,6 +327,54 @@ def test_allow_sysid_lets_a_named_second_system_command():
     assert results == {FOREIGN: M.MAV_RESULT_ACCEPTED, FOREIGN + 1: M.MAV_RESULT_DENIED}
     assert mode == "LAND"
     assert server.authority.controller == 255  # the allowed system did not take control
+
+
+def _acked(sender: Sender, wait_s: float = ANSWER_WAIT_S) -> int | None:
+    """Send a read-only REQUEST_MESSAGE; its COMMAND_ACK result, or None if unanswered
+    within ``wait_s``."""
+    while sender.received():
+        pass  # the telemetry so far: an ACK in the socket's buffer is this request's
+    sender.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                               M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                               0, 0, 0, 0, 0, 0))  # fmt: skip
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        acks = [m for m in sender.received(0.1) if m.get_type() == "COMMAND_ACK"]
+        if acks:
+            return acks[0].result
+    return None
+
+
+def test_setup_signing_changes_the_key_for_the_controller_only(caplog):
+    old, new = SigningKey(KEY), SigningKey(secrets.token_bytes(32))
+    with (caplog.at_level(logging.DEBUG),
+          running_sitl(_config(clock="realtime", signing_key=old)) as (server, _)):  # fmt: skip
+        pilot = Sender(server.address, signing_codec(255, 190, old))
+        foreign = Sender(server.address, codec(FOREIGN, 190))
+        try:
+            pilot.send(M.MAVLink_set_attitude_target_message(0, 1, 1, 3, [1, 0, 0, 0], 0, 0,
+                                                             0, 0))  # fmt: skip
+            assert _acked(pilot) == M.MAV_RESULT_ACCEPTED
+            foreign.send(M.MAVLink_setup_signing_message(1, 1, list(bytes(32)), 0))  # "off"
+            assert _acked(pilot) == M.MAV_RESULT_ACCEPTED and server.transport.signed
+            stamp = signing_timestamp() + 1000
+            pilot.send(M.MAVLink_setup_signing_message(1, 1, list(new.secret), stamp))
+            assert _acked(pilot, wait_s=1.0) is None  # our old key is refused now
+            pilot.mav.signing.secret_key = new.secret
+            pilot.mav.signing.timestamp = stamp + 1
+            rotated = _acked(pilot)
+            pilot.send(M.MAVLink_setup_signing_message(1, 1, list(bytes(32)), 0))
+            assert _acked(foreign) == M.MAV_RESULT_ACCEPTED  # off: unsigned reads work
+            signed_after = server.transport.signed
+        finally:
+            pilot.close()
+            foreign.close()
+    assert rotated == M.MAV_RESULT_ACCEPTED and not signed_after
+    assert server.bad.refusals["unsigned"] >= 1 and server.bad.refusals["bad_signature"] >= 1
+    text = "\n".join(r.getMessage() for r in caplog.records)
+    assert "key from SETUP_SIGNING from system 255" in text and "signing off" in text
+    assert not any(s in text for forms in (_secret_forms(KEY), _secret_forms(new.secret))
+                   for s in forms)  # fmt: skip
 
 
 def test_a_configuring_ground_station_does_not_take_control_and_a_silent_one_loses_it():
