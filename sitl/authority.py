@@ -26,7 +26,10 @@ a refused setpoint or PARAM_SET without an answer).
   not the vehicle; tests inject faults through them).
 
 A controller silent for ``CONTROLLER_SILENT_S`` wall seconds loses control,
-so a ground station can take over a vehicle whose companion died.
+so a ground station can take over a vehicle whose companion died.  Without
+signing a system id is only a claim: this stops a second ground station or a
+careless script, and a spoofer only with signing (sitl/signing.py), where
+only correctly signed messages get here.
 """
 
 from __future__ import annotations

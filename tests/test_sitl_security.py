@@ -19,6 +19,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -436,6 +437,23 @@ def test_the_sitl_command_signs_refuses_and_summarizes_without_the_key(tmp_path)
     summary = [line for line in err.splitlines() if "refused:" in line]
     assert summary and "unsigned 0" not in summary[-1]  # the unsigned link's packets
     assert not any(s in out + err for s in _secret_forms(KEY))
+
+
+def test_quadpilot_fly_with_the_key_flies_a_signed_sitl(tmp_path):
+    path = _key_file(tmp_path)
+    gains = Path(__file__).resolve().parent.parent / "gains" / "direct-2int.json"
+    with running_sitl(_config(signing_key=load_signing_key(path))) as (server, _):
+        done = subprocess.run(
+            [sys.executable, "-m", "quadpilot", "fly", "--connect",
+             f"udpout:127.0.0.1:{server.address[1]}", "--signing-key", path, "--gains",
+             str(gains), "--duration", f"{FLIGHT_S:g}", "--preflight-window", "0", "--json"],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        refused = server.bad.refusals
+    assert done.returncode == 0, done.stderr  # tracked to its end
+    assert isinstance(json.loads(done.stdout), dict)  # the metrics, as one JSON object
+    assert refused == {"unsigned": 1, "bad_signature": 0, "not_in_control": 0}  # our client
+    assert not any(s in done.stdout + done.stderr for s in _secret_forms(KEY))
 
 
 @pytest.mark.parametrize("command", ["sitl", "fly", "preflight"])
