@@ -34,7 +34,7 @@ from quadpilot.link.wire import FORCE_DISARM_MAGIC
 from quadpilot.loop import FlightLoop
 from sitl import authority
 from sitl.authority import CLAIMING, CONTROLLED, OPEN, CommandAuthority, classify
-from sitl.config import SitlConfig
+from sitl.config import ConfigError, SitlConfig
 from sitl.signing import signing_codec, signing_timestamp
 from sitl.testing import running_sitl, statustexts
 from sitl.wire import codec
@@ -467,3 +467,8 @@ def test_a_bad_key_file_is_one_line(tmp_path, command):
     assert run.returncode == 2
     lines = [line for line in run.stderr.splitlines() if "error:" in line]
     assert len(lines) == 1 and "signing key" in lines[0] and "Traceback" not in run.stderr
+
+
+def test_an_allowed_system_id_outside_1_to_255_is_refused():
+    with pytest.raises(ConfigError, match="allowed system id 0"):
+        SitlConfig(allow_sysids=(0,))
