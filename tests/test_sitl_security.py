@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadpilot.autopilot import Autopilot
+from quadpilot.autopilot import Autopilot, FlightState
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
 from quadpilot.flight import fly
 from quadpilot.link.connection import CommandTimeout, NoHeartbeat, VehicleLink
@@ -146,10 +146,17 @@ def _fly(config, gains, key: SigningKey | None = None, on_tick=None):
 
 
 def _assert_identical(clean, attacked) -> None:
+    """Every tracking tick the same to the bit, both tracked to the end and landed.  (The
+    landing after it is left out: there the loop also acts on wall-clock timeouts, so on
+    a loaded machine it need not repeat to the bit.)"""
     a, b = clean.record(), attacked.record()
+    ta, tb = a.state == "tracking", b.state == "tracking"
+    assert ta.sum() >= FLIGHT_S * 100 - 1 and tb.sum() == ta.sum()
     for key in RECORD_COLUMNS:
-        np.testing.assert_allclose(b.columns[key], a.columns[key], rtol=0, atol=IDENTICAL_M)
+        np.testing.assert_allclose(b.columns[key][tb], a.columns[key][ta], rtol=0,
+                                   atol=IDENTICAL_M)  # fmt: skip
     assert attacked.tracked_to_end and clean.tracked_to_end
+    assert attacked.state == clean.state == FlightState.DONE
 
 
 def test_a_signed_flight_flies_and_the_key_is_never_logged(tmp_path, caplog, committed_gains):
