@@ -35,6 +35,10 @@ def _param_args(personality):
             for a in ("--param", f"{name}={value!r}")]  # fmt: skip
 
 
+def _fly_args(personality, url):
+    return [*_vehicle_args(personality, url), "--interface", INTERFACE[personality]]
+
+
 def _vehicle_args(personality, url):
     vehicle = "sitl" if personality == "generic" else personality
     gains = GAINS_DIR / f"{INTERFACE[personality]}-2int.json"
@@ -48,7 +52,7 @@ def test_preflight_passes_then_the_spiral_flies_from_the_ground_and_lands(tmp_pa
         checks = _quadpilot("preflight", *_vehicle_args(personality, url))
         assert checks.returncode == 0, checks.stdout + checks.stderr
         time.sleep(PAUSE_S)
-        flight = _quadpilot("fly", *_vehicle_args(personality, url), "--trajectory", "spiral",
+        flight = _quadpilot("fly", *_fly_args(personality, url), "--trajectory", "spiral",
                             "--duration", str(SPIRAL_S), "--takeoff-alt", str(TAKEOFF_ALT_M),
                             "--settle", str(SETTLE_S), "--log", str(tmp_path / "log"),
                             "--json")  # fmt: skip
@@ -66,7 +70,7 @@ def test_preflight_passes_then_the_spiral_flies_from_the_ground_and_lands(tmp_pa
 def test_hold_one_metre_up_takes_off_holds_and_lands(tmp_path, personality):
     with sitl_process(tmp_path / "sitl.log", "--personality", personality,
                       *_param_args(personality)) as (_, url):  # fmt: skip
-        flight = _quadpilot("fly", *_vehicle_args(personality, url), "--trajectory", "hold:z=-1",
+        flight = _quadpilot("fly", *_fly_args(personality, url), "--trajectory", "hold:z=-1",
                             "--duration", "8", "--json")  # fmt: skip
     assert flight.returncode == 0, flight.stderr
     m = json.loads(flight.stdout)

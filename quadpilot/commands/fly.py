@@ -161,7 +161,7 @@ def run(args) -> int:
         fusion_delay_s=args.vision_latency_ms * 1e-3,
         config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
-        busy_poll=args.busy_poll,
+        busy_poll=args.busy_poll, signing_key=args.signing_key,
     )  # fmt: skip
     return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink",
                   from_ground=args.start == "ground")  # fmt: skip
