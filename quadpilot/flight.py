@@ -22,6 +22,7 @@ from quadpilot.gainfile import Gains
 from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import PROFILES, VehicleProfile
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
+from quadpilot.model.frames import compile_kernels
 from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
 from quadpilot.reference.base import Trajectory
@@ -83,6 +84,7 @@ def fly(
     # Built (and its kernels compiled) before the vehicle is contacted: nothing slow
     # may come between our commands and their acknowledgements.
     autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
+    compile_kernels()  # the setpoints' quaternion, the tlog's and decoder's rotations
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll)  # fmt: skip
     loop = None

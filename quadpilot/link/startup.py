@@ -67,9 +67,6 @@ def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> Set
     """The profile's start-up procedure on an open link; the flight's setpoint adapter."""
     profile = link.profile
     adapter = SetpointAdapter(profile, gains.interface, gains.input_row)
-    # Encoded now, sent last: a first encode compiles the quaternion (≈ 1 s), which
-    # after the mode change would outlast the vehicle's setpoint timeout.
-    hover = encode(adapter.setpoint(gains.trim_u, 0.0), link.target(), 0)
     for name in profile.unused_streams:
         link.set_message_rate(name, 0.0, optional=True)
     link.set_message_rate("ATTITUDE", 1.0 / gains.dt_s)
@@ -88,7 +85,7 @@ def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> Set
     _enter_setpoint_mode(link, gains, adapter, config)
     if not profile.arm_before_mode:
         link.arm()
-    link.send(hover)
+    link.send(encode(adapter.setpoint(gains.trim_u, 0.0), link.target(), 0))
     return adapter
 
 

@@ -69,6 +69,14 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
     return out
 
 
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the kernels a flight over MAVLink calls: a
+    first call costs a second or more, too long once a vehicle waits for our setpoints
+    (the SITL's setpoint timeout is 0.5 s)."""
+    rotation_ned_frd(0.0, 0.0, 0.0)
+    euler_from_quaternion(quaternion_from_euler(0.0, 0.0, 0.0))
+
+
 def wrap_pi(angle_rad: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
