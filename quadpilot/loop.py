@@ -52,6 +52,7 @@ from quadpilot.link.connection import LinkStats, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.setpoints import encode
 from quadpilot.link.startup import StartupConfig, start_vehicle
+from quadpilot.link.throttle import WarningThrottle
 from quadpilot.measurement import POSITION, VELOCITY
 
 log = logging.getLogger("quadpilot.loop")
@@ -86,6 +87,15 @@ class FlightResult:
     link_stats: LinkStats
     rejected: Mapping[str, int]  # sensor messages refused by the decoder, per reason
     filter_rejected: int
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Every count of the flight, flat: the link's, the decoder's rejections per
+        reason (``rejected_*``) and the filter's (``filter_rejected``)."""
+        counts = dataclasses.asdict(self.link_stats)
+        counts.update({f"rejected_{k}": v for k, v in sorted(self.rejected.items())})
+        counts["filter_rejected"] = self.filter_rejected
+        return counts
 
     @property
     def end_reason(self) -> str | None:
@@ -124,6 +134,7 @@ class FlightLoop:
         gains = autopilot.gains
         self.dt_s = gains.dt_s
         self.decoder = MeasurementDecoder(config.startup.velocity_source)
+        self._warn = WarningThrottle(log)  # a bad stream is one line a second, not one a packet
         self.adapter = adapter  # or from start(): the vehicle's thrust factor and yaw gain
         self.tracked_to_end = False  # set by finish: still tracking when flight time ran out
         self.setpoints_sent = 0
@@ -285,7 +296,7 @@ class FlightLoop:
         try:
             m = self.decoder.decode(msg)
         except Rejected as exc:
-            log.warning("rejected: %s", exc)
+            self._warn.warn(exc.reason, "rejected: %s", exc)
             return None
         self._buffer.append(m)
         self._measured.update(m.values)

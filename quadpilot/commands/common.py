@@ -145,17 +145,27 @@ def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
                         f"them (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
 
 
-def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:
-    """The metrics table (and the failsafe transitions), or exactly one JSON object."""
+def print_metrics(name: str, metrics, as_json: bool, transitions=(), counters=None) -> None:
+    """The metrics table (and the failsafe transitions, and the nonzero ``counters``:
+    name -> count), or exactly one JSON object (with both, when given)."""
     from quadpilot.metrics import format_table
 
     if as_json:
-        json.dump(metrics.to_dict(), sys.stdout)
+        doc = metrics.to_dict()
+        if transitions:
+            doc["transitions"] = [{"t_s": tr.t_s, "old": str(tr.old), "new": str(tr.new),
+                                   "reason": tr.reason} for tr in transitions]  # fmt: skip
+        if counters is not None:
+            doc["counters"] = dict(counters)
+        json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return
     print(format_table({name: metrics}))
     for tr in transitions:
         print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
+    if counters:
+        shown = ", ".join(f"{k} {v}" for k, v in counters.items() if v)
+        print(f"  counted: {shown or 'nothing'}")
 
 
 def print_checks(checks) -> None:

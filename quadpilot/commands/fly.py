@@ -83,7 +83,7 @@ def report(result, args, name: str) -> int:
     from quadpilot.commands.common import print_metrics
 
     print_metrics(name, result.record.metrics(settle_s=args.settle), args.json,
-                  result.transitions)  # fmt: skip
+                  result.transitions, result.counters)  # fmt: skip
     if result.tracked_to_end:
         return 0
     print(f"flight did not track to its end: {result.end_reason}", file=sys.stderr)
