@@ -8,6 +8,7 @@ import pytest
 
 from quadpilot.autopilot import Autopilot, FlightState, Request, SupervisorLimits, VehicleReport
 from quadpilot.autopilot.supervisor import Health, supervise
+from quadpilot.estimate.kalman import DEFAULT_GATE_PROBABILITY
 from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
 from quadpilot.reference.plan import Phase, Takeoff
 
@@ -38,8 +39,9 @@ def _fly(autopilot, ticks, t0_s=0.0, **kw):
     return decisions
 
 
-def _tracking(gains, **limits):
-    ap = Autopilot(gains, "hold", limits=SupervisorLimits(**limits))
+def _tracking(gains, gate_probability=DEFAULT_GATE_PROBABILITY, **limits):
+    ap = Autopilot(gains, "hold", limits=SupervisorLimits(**limits),
+                   gate_probability=gate_probability)  # fmt: skip
     _fly(ap, 10)
     assert ap.state == S.TRACKING
     return ap
@@ -84,8 +86,10 @@ def test_vision_silent_holds_level_then_lands_then_done_when_disarmed(gains):
 
 def test_estimate_outside_the_box_lands(gains):
     box_m = 0.2
-    ap = _tracking(gains, box_half_m=box_m)
-    decisions = _fly(ap, 200, t0_s=_next_t_s(ap), x_m=0.5)  # vision has jumped 0.5 m away
+    # vision jumped 0.5 m away, and no innovation gate refuses it (the box is the
+    # failsafe behind the gate: an estimate that drifts off for any reason)
+    ap = _tracking(gains, gate_probability=None, box_half_m=box_m)
+    decisions = _fly(ap, 200, t0_s=_next_t_s(ap), x_m=0.5)
     at = next(i for i, d in enumerate(decisions) if d.state == S.LANDING)
     land = decisions[at]
     assert at > 0

@@ -63,7 +63,8 @@ def test_split_update_equals_filterpy_on_mixed_rates_at_any_heading(gains):
     """Full sets, subsets, no measurement, and two updates in one tick, each tick's
     prediction at its own heading."""
     rng = np.random.default_rng(SEED)
-    est = StateEstimator(gains, initial_std={"X": 0.01, "u": 0.1, "P": 0.02})
+    est = StateEstimator(gains, initial_std={"X": 0.01, "u": 0.1, "P": 0.02},
+                         gate_probability=None)  # filterpy's update, ungated  # fmt: skip
     x16 = gains.trim_x.copy()
     x16[S.STATE_NAMES.index("X")] += 0.05
     est.reset(x16)
@@ -100,7 +101,9 @@ def test_a_delayed_horizon_is_the_on_time_filter_late_and_brought_to_now(gains):
     that one carried forward through the inputs and headings since."""
     rng = np.random.default_rng(SEED)
     dt = gains.dt_s
-    on_time, late = StateEstimator(gains), StateEstimator(gains, fusion_delay_s=DELAY_TICKS * dt)
+    # ungated: the measurements' 1 cm noise is many of the gyro's σ
+    on_time = StateEstimator(gains, gate_probability=None)
+    late = StateEstimator(gains, fusion_delay_s=DELAY_TICKS * dt, gate_probability=None)
     for est in (on_time, late):
         est.reset(gains.trim_x)
     attitude = ATTITUDE + tuple(n for n in ("psi",) if n in gains.output_names)

@@ -56,7 +56,12 @@ from quadpilot.autopilot.supervisor import (
     supervise,
 )
 from quadpilot.control.servo import ServoLaw
-from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR, MeasurementRejected, StateEstimator
+from quadpilot.estimate.kalman import (
+    DEFAULT_GATE_PROBABILITY,
+    PAPER_INITIAL_ERROR,
+    MeasurementRejected,
+    StateEstimator,
+)
 from quadpilot.gainfile import Gains
 from quadpilot.measurement import POSITION, VELOCITY, Measurement
 from quadpilot.model import state as S
@@ -126,6 +131,7 @@ class Autopilot:
         reference_limits: ReferenceLimits | None = None,
         takeoff: Takeoff | None = None,
         fusion_delay_s: float = 0.0,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
     ):
         """``reference_limits`` None: ``limits_for(gains)``; ``takeoff`` None: the vehicle
         starts in the air; ``fusion_delay_s`` > 0 fuses every measurement at its capture
@@ -135,7 +141,8 @@ class Autopilot:
         self.takeoff = takeoff
         self._initial_std = dict(initial_std)
         self.estimator = StateEstimator(gains, initial_std=self._initial_std,
-                                        fusion_delay_s=fusion_delay_s)  # fmt: skip
+                                        fusion_delay_s=fusion_delay_s,
+                                        gate_probability=gate_probability)  # fmt: skip
         self.servo = ServoLaw(gains)
         self.reference_limits = reference_limits or limits_for(gains)
         self.shaper: ReferenceShaper | None = None
@@ -144,7 +151,6 @@ class Autopilot:
         self._initial_estimate = initial_estimate
         self.state = FlightState.STARTING
         self.transitions: list[Transition] = []
-        self.filter_rejected = 0
         self.touched_down = False  # our descent reached the ground
         self.t0_s: float | None = None  # the step time at which the estimate started
         self.start_ned_m: np.ndarray | None = None  # the first vision position
@@ -166,6 +172,11 @@ class Autopilot:
         self._reference = self._shaped = np.zeros(len(gains.tracked_names))
         self._yaw_target_rad = 0.0
         self._phase: Phase | None = None
+
+    @property
+    def filter_rejected(self) -> int:
+        """Measurements the filter refused: non-finite, unknown, or beyond its gate."""
+        return self.estimator.rejected + self.estimator.gated
 
     @property
     def t_s(self) -> float:
@@ -318,8 +329,9 @@ class Autopilot:
             try:
                 self.estimator.update(values, self.flight_time_s(time_s))
             except MeasurementRejected as exc:
-                self.filter_rejected += 1
-                log.warning("filter rejected: %s", exc)
+                # the first in a line, the rest counted (a gated stream would flood the log)
+                (log.warning if self.filter_rejected == 1 else log.debug)(
+                    "filter rejected: %s", exc)  # fmt: skip
                 continue
             if POSITION in kinds:
                 self._last_vision_s = self._t_s

@@ -20,6 +20,13 @@ steps wait for ``catch_up``, which the flight loop runs after the setpoint
 is out (anything that needs P runs it first, so results never depend on
 whether it was called).
 
+Every update passes an innovation gate first, as PX4's EKF2 and ArduPilot's
+EKF3 gate theirs: the innovation y = z − ŷ with S = H P Hᵀ + R must have
+yᵀ S⁻¹ y within the chi-square quantile of its dimension at
+``gate_probability`` (a measurement that consistent with the estimate is
+that unlikely to be wrong); one beyond it — a vision jump, a frozen camera
+the vehicle has moved away from — is not fused and is counted (``gated``).
+
 Late measurements (``fusion_delay_s`` L > 0), as PX4's EKF2 fuses them
 (``EKF2_EV_DELAY``: a fusion time horizon behind now, and an output
 predictor): the filter runs at the horizon t − L.  A measurement joins the
@@ -42,6 +49,7 @@ from types import MappingProxyType
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
 
 from quadpilot.gainfile import Gains
 from quadpilot.model.frames import heading_rotation
@@ -55,8 +63,14 @@ PAPER_INITIAL_ERROR = MappingProxyType({
 })  # fmt: skip
 
 
+# A genuine measurement fails the gate this rarely (about once in 10⁹ updates, a
+# thousand hours at 300 updates a second); a 2 m vision jump is 40,000 on 1 cm noise.
+DEFAULT_GATE_PROBABILITY = 1e-9
+
+
 class MeasurementRejected(ValueError):
-    """A measurement that is non-finite or names an output the filter does not have."""
+    """A measurement that is non-finite, names an output the filter does not have, or
+    fails the innovation gate."""
 
 
 @dataclasses.dataclass
@@ -77,8 +91,14 @@ class StateEstimator:
         gains: Gains,
         initial_std: dict[str, float] | None = None,
         fusion_delay_s: float = 0.0,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
     ):
+        """``gate_probability``: of a genuine measurement failing the innovation gate
+        (None: no gate, filterpy's update as it is)."""
         self.gains = gains
+        if gate_probability is not None and not 0.0 < gate_probability < 1.0:
+            raise ValueError(f"gate probability {gate_probability!r}: must be in (0, 1)")
+        self.gate_probability = gate_probability
         n, m = len(gains.state_names), len(gains.input_names)
         self._trim_x = gains.trim_state
         self._trim_u = gains.trim_u
@@ -114,7 +134,8 @@ class StateEstimator:
         self.fusion_delay_s = float(fusion_delay_s)
         self._ticks: collections.deque[_Tick] = collections.deque()  # not yet fused
         self._x_now = self.kf.x  # the horizon's estimate brought to now
-        self.rejected = 0
+        self.rejected = 0  # non-finite or unknown outputs
+        self.gated = 0  # beyond the innovation gate: not fused
         self.late = 0  # measurements later than the fusion delay
 
     def reset(self, x16: np.ndarray, initial_std: dict[str, float] | None = None) -> None:
@@ -157,7 +178,9 @@ class StateEstimator:
             self.rejected += 1
             raise MeasurementRejected(f"non-finite measurement: {values}")
         if self.fusion_delay_s == 0:
-            self._fuse(values, self._u_held)
+            refused = self._fuse(values, self._u_held)
+            if refused is not None:
+                raise MeasurementRejected(refused)
             return
         self._tick_of(self._ticks[-1].t_s if time_s is None else time_s).measured.append(
             dict(values))  # fmt: skip
@@ -212,20 +235,29 @@ class StateEstimator:
 
     # -- the parts ----------------------------------------------------------------
 
-    def _fuse(self, values: dict[str, float], u_held: np.ndarray) -> None:
-        """One measurement update of the state; its covariance step is left due."""
+    def _fuse(self, values: dict[str, float], u_held: np.ndarray) -> str | None:
+        """One measurement update of the state, its covariance step left due; or, beyond
+        the innovation gate, nothing but the count and why (returned)."""
         self.catch_up()  # the gain needs this tick's prior (or the last update's) P
         names = tuple(values)
-        H, D, trim_y, R = self._rows(names)
+        H, D, trim_y, R, gate = self._rows(names)
         z = np.fromiter(values.values(), float, len(names))
         y_pred = H @ self.kf.x + trim_y + D @ u_held
         if "psi" in values:  # heading innovation taken on the circle
             i = names.index("psi")
             z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
         PHT = self.kf.P @ H.T
-        K = PHT @ np.linalg.inv(H @ PHT + R)
-        self.kf.x = self.kf.x + K @ (z - y_pred)
+        S_inv = np.linalg.inv(H @ PHT + R)
+        y = z - y_pred
+        chi_square = float(y @ S_inv @ y)
+        if not chi_square <= gate:
+            self.gated += 1
+            return (f"innovation gate: {', '.join(names)} χ² {chi_square:.3g} > {gate:.3g} "
+                    f"(off by {np.array2string(y, precision=3)}): not fused")  # fmt: skip
+        K = PHT @ S_inv
+        self.kf.x = self.kf.x + K @ y
         self._update_due = (K, H, R)
+        return None
 
     def _propagate(self, R: np.ndarray, du: np.ndarray) -> None:
         """The prediction of the state; its covariance step (with F = T Φ Tᵀ,
@@ -258,7 +290,8 @@ class StateEstimator:
         return self._ticks[at]
 
     def _rows(self, names: tuple[str, ...]):
-        """(H, D, trim outputs, R) for a set of measured outputs, built once per set."""
+        """(H, D, trim outputs, R, the gate's χ² bound) for a set of measured outputs,
+        built once per set."""
         cached = self._rows_of.get(names)
         if cached is None:
             rows = [self._out_row[k] for k in names]
@@ -267,6 +300,9 @@ class StateEstimator:
                 self.gains.model.D[rows],
                 np.array([self.gains.trim_x[self._out_state[k]] for k in names]),
                 self.gains.kalman.Rd[np.ix_(rows, rows)],
+                math.inf
+                if self.gate_probability is None
+                else float(chi2.isf(self.gate_probability, len(names))),
             )
             self._rows_of[names] = cached
         return cached
