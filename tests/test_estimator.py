@@ -182,3 +182,59 @@ def test_bad_measurements_are_rejected_counted_and_change_nothing(gains, values,
         est.catch_up()
     np.testing.assert_array_equal(faulted.x_dev, clean.x_dev)
     np.testing.assert_array_equal(faulted.kf.P, clean.kf.P)
+
+
+def _hovering(gains, **kwargs):
+    """An estimator at trim that has fused a few clean vision samples (its P settled)."""
+    est = StateEstimator(gains, **kwargs)
+    est.reset(gains.trim_x)
+    for k in range(50):
+        t_s = k * gains.dt_s
+        est.open_tick(t_s)
+        est.update({n: float(gains.trim_x[S.STATE_NAMES.index(n)]) for n in VISION}, t_s)
+        est.fuse_due()
+        est.predict(gains.trim_u, 0.0)
+        est.catch_up()
+    return est
+
+
+@pytest.mark.parametrize("fusion_delay_ticks", [0, DELAY_TICKS])
+def test_the_innovation_gate_refuses_a_2_m_vision_jump_and_fuses_a_1_cm_offset(
+    gains, fusion_delay_ticks
+):
+    """Beyond the gate nothing is fused and the refusal counted; an offset the noise
+    explains (one σ of the design's 1 cm) is fused as before."""
+    dt = gains.dt_s
+    trim = {name: float(gains.trim_x[S.STATE_NAMES.index(name)]) for name in VISION}
+    jumped, nudged = dict(trim, X=trim["X"] + 2.0), dict(trim, X=trim["X"] + 0.01)
+    results = {}
+    for name, values in (("jumped", jumped), ("nudged", nudged)):
+        est = _hovering(gains, fusion_delay_s=fusion_delay_ticks * dt)
+        before = est.x_dev.copy()
+        if fusion_delay_ticks == 0:
+            if name == "jumped":
+                with pytest.raises(MeasurementRejected, match="innovation gate: X, Y, Z"):
+                    est.update(values)
+            else:
+                est.update(values)
+        else:  # fused when the horizon reaches its tick, the gate decides there
+            for k in range(fusion_delay_ticks + 1):
+                est.open_tick(1.0 + k * dt)
+                if k == 0:
+                    est.update(values, 1.0)
+                est.fuse_due()
+                est.predict(gains.trim_u, 0.0)
+                est.catch_up()
+        results[name] = (est.gated, est.x_dev[gains.state_names.index("X")] - before[0])
+    gated, moved_m = results["jumped"]
+    assert gated == 1 and abs(moved_m) < 1e-9  # the 2 m were not fused
+    gated, moved_m = results["nudged"]
+    assert gated == 0 and moved_m > 1e-4  # the centimetre was
+
+
+def test_no_gate_fuses_the_jump(gains):
+    est = _hovering(gains, gate_probability=None)
+    x0 = est.x_dev[gains.state_names.index("X")]
+    trim_x = float(gains.trim_x[S.STATE_NAMES.index("X")])
+    est.update({"X": trim_x + 2.0, "Y": 0.0, "Z": float(gains.trim_x[S.Z])})
+    assert est.gated == 0 and est.x_dev[gains.state_names.index("X")] - x0 > 0.1
