@@ -145,6 +145,21 @@ def test_a_lost_link_back_within_the_bound_resumes_from_a_restarted_estimate(gai
     assert late.state == S.LANDING and late.request == Request.LAND
 
 
+def test_a_lost_link_resumes_only_on_a_heartbeat_sent_since_the_loss(gains):
+    """The mode of a heartbeat older than the loss says nothing about the vehicle's
+    failsafe: wait (sending nothing) for a newer one, then track again or stop."""
+    for mode_now, state_after in ((True, S.TRACKING), (False, S.DONE)):
+        ap = _tracking(gains)
+        t = ap.t0_s + ap.t_s
+        ap.step(t, [], VehicleReport(attitude_age_s=0.6, heartbeat_age_s=0.7))
+        stale = ap.step(t + 1.0, _measurements(t + 1.0), VehicleReport(heartbeat_age_s=1.2))
+        assert stale.state == S.ATTITUDE_LOST and stale.transition is None and stale.u is None
+        fresh = VehicleReport(heartbeat_age_s=0.1, in_setpoint_mode=mode_now)
+        back = ap.step(t + 1.01, _measurements(t + 1.01), fresh)
+        assert back.state == state_after
+    assert "failsafe left the setpoint mode" in back.transition.reason
+
+
 def test_a_vehicle_past_the_tilt_limit_lands(gains):
     ap = _tracking(gains)
     t = _next_t_s(ap)

@@ -12,8 +12,9 @@ that go with a state (land, stop sending).  States:
 * LANDING — the vehicle's own land mode was asked for; DONE once it disarms;
 * ATTITUDE_LOST — no ATTITUDE for ``attitude_timeout_s`` of wall time: we stop
   sending, so the flight controller's own setpoint-loss failsafe acts.  If the
-  stream comes back within ``resume_s`` (vehicle time) we track again from a
-  restarted estimate, later we land; DONE once the vehicle disarms, or when
+  stream comes back within ``resume_s`` (vehicle time) and a heartbeat sent
+  since the loss began still shows the setpoint mode, we track again from a
+  restarted estimate (a failsafe that took over ends the flight), later we land; DONE once the vehicle disarms, or when
   its heartbeat has been silent for ``heartbeat_timeout_s`` (it is lost);
 * DONE — nothing more to do (landed, lost, disarmed or taken over by someone else).
 
@@ -134,6 +135,8 @@ def _attitude_lost(h: Health, limits: SupervisorLimits) -> tuple[FlightState, st
         return S.DONE, "vehicle disarmed by its own failsafe"
     if h.attitude_age_s > limits.attitude_timeout_s:
         return None
+    if h.in_state_s <= limits.resume_s and not h.heartbeat_age_s < h.in_state_s:
+        return None  # its mode is known only from a heartbeat sent since the loss began
     if not h.in_setpoint_mode:
         return S.DONE, "ATTITUDE back, but the vehicle's failsafe left the setpoint mode"
     if h.in_state_s <= limits.resume_s:
