@@ -45,6 +45,7 @@ from quadpilot.link.wire import param_id
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.fc_loop import resolve_fc_loop
+from quadpilot.model.frames import compile_kernels
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
 from sitl.badinput import BadInputCounter
@@ -170,8 +171,10 @@ class SitlServer:
         return self.transport.address
 
     def start(self) -> None:
-        """Compile the physics, then listen: no client waits on a first-tick compile."""
+        """Compile the physics and the frames (a first SET_ATTITUDE_TARGET's quaternion
+        stalled the real-time clock 0.5 s), then listen: no client waits on a compile."""
         self.vehicle.plant.warm_up()
+        compile_kernels()
         self.transport.open()
         for line in self.transport.describe():
             log.info("SITL %s link: %s", self.personality.name, line)

@@ -70,9 +70,9 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
 
 
 def compile_kernels() -> None:
-    """Compile (or load from numba's cache) the kernels a flight over MAVLink calls: a
-    first call costs a second or more, too long once a vehicle waits for our setpoints
-    (the SITL's setpoint timeout is 0.5 s)."""
+    """Compile (or load from numba's cache) the kernels a flight over MAVLink calls, at
+    both ends: a first call costs up to seconds, too long once a vehicle waits for our
+    setpoints (the SITL's setpoint timeout is 0.5 s) or a flight loop for its ATTITUDE."""
     rotation_ned_frd(0.0, 0.0, 0.0)
     euler_from_quaternion(quaternion_from_euler(0.0, 0.0, 0.0))
 
