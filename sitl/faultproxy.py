@@ -7,7 +7,9 @@ probability, hold back by a fixed delay plus uniform jitter (so datagrams may
 reorder, as on a real link), duplicate with a probability, and cut entirely
 during wall-clock windows counted from the first forwarded datagram.
 Optionally only datagrams carrying some message ids are faulted (e.g. only
-vision), the rest pass untouched.  One ``numpy`` generator per direction,
+vision), the rest pass untouched, and a ``rewrite`` callable may change (or
+drop, returning None) each datagram of a direction before its faults — a
+frozen or jumping sensor.  One ``numpy`` generator per direction,
 seeded, so a case replays the same decisions for the same traffic.
 
 The proxy counts what it did (``stats``) and runs on its own thread; use it
@@ -23,7 +25,7 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -87,8 +89,11 @@ class FaultProxy:
         to_vehicle: Faults = Faults(),
         to_companion: Faults = Faults(),
         seed: int = 0,
+        rewrite: Mapping[str, Callable[[bytes], bytes | None]] | None = None,
     ):
+        """``rewrite``: direction (TO_VEHICLE, TO_COMPANION) -> datagram -> datagram."""
         self.vehicle_address = vehicle_address
+        self.rewrite = dict(rewrite or {})
         self.faults = {TO_VEHICLE: to_vehicle, TO_COMPANION: to_companion}
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._rng = {TO_VEHICLE: np.random.default_rng(seeds[0]),
@@ -127,6 +132,14 @@ class FaultProxy:
         """Wall seconds since the first forwarded datagram (0 before it)."""
         return 0.0 if self._t0 is None else time.monotonic() - self._t0
 
+    def inject(self, direction: str, data: bytes) -> None:
+        """Send ``data`` from the proxy as if forwarded (a packet spoofed on the link);
+        not counted, never faulted."""
+        if direction == TO_VEHICLE:
+            self._vehicle_side.sendto(data, self.vehicle_address)
+        elif self._companion is not None:
+            self._companion_side.sendto(data, self._companion)
+
     def _run(self) -> None:
         sockets = [self._companion_side, self._vehicle_side]
         while not self._stop.is_set():
@@ -148,6 +161,10 @@ class FaultProxy:
         """Decide this datagram's fate: pass, drop, cut, delay, duplicate."""
         if self._t0 is None:
             self._t0 = time.monotonic()
+        if direction in self.rewrite:
+            data = self.rewrite[direction](data)
+            if data is None:
+                return
         f, rng, stats = self.faults[direction], self._rng[direction], self.stats[direction]
         if f.only_ids is not None and message_id(data) not in f.only_ids:
             self._send(direction, data)
