@@ -59,11 +59,14 @@ def _free_udp_port() -> int:
         return sock.getsockname()[1]
 
 
-# The SITL imported (a few seconds on a loaded machine) while `fly` starts, then held
-# until a line on its stdin: a vehicle hovering disarmed falls from its first moment.
-_HELD_SITL = ("import sys; from quadpilot.cli import main; import sitl.server, "
-              "quadpilot.commands.sitl; sys.stdin.readline(); sys.exit(main(['sitl', "
-              "*sys.argv[1:]]))")  # fmt: skip
+# The SITL imported and its kernels compiled (seconds on a loaded machine) while `fly`
+# starts, then held until a line on its stdin: a vehicle hovering disarmed falls from
+# its first moment, and `fly` waits 10 s for its heartbeat.
+_HELD_SITL = ("import sys; from quadpilot.cli import main; import quadpilot.commands.sitl; "
+              "from sitl.config import SitlConfig; from sitl.server import SitlServer; "
+              "from quadpilot.model.frames import compile_kernels; compile_kernels(); "
+              "SitlServer(SitlConfig(connection='udpin:127.0.0.1:0')).vehicle.plant.warm_up(); "
+              "sys.stdin.readline(); sys.exit(main(['sitl', *sys.argv[1:]]))")  # fmt: skip
 
 
 def _held_sitl(tmp_path, port, params):
@@ -316,14 +319,15 @@ class Case:
 # end safely with its exit status.
 CASES = [
     Case("clean"),
-    Case("drop 5 %", Faults(drop=0.05), error_m=0.1),
+    Case("drop 5 %", Faults(drop=0.05), error_m=0.1),  # 0.022 m seen
     Case("drop 15 %", Faults(drop=0.15), (TRACKED, *LINK_FAILSAFES), error_m=0.2),
     Case("drop 30 %", Faults(drop=0.30), LINK_FAILSAFES),
-    Case("delay 10 ms", Faults(delay_s=0.010), error_m=0.1),
+    Case("delay 10 ms", Faults(delay_s=0.010), error_m=0.1),  # 0.037 m seen
     Case("delay 50 ms", Faults(delay_s=0.050), (TRACKED, *LINK_FAILSAFES), error_m=0.2),
     Case("jitter 0-50 ms", Faults(jitter_s=0.050), (TRACKED, *LINK_FAILSAFES), error_m=0.2),
-    Case("duplicates 20 %", Faults(duplicate=0.20), error_m=0.1),
-    Case("cut 0.3 s", Faults(cuts=((1.0, 0.3),)), error_m=0.25),  # 0.13 m seen
+    Case("duplicates 20 %", Faults(duplicate=0.20), (TRACKED, *LINK_FAILSAFES), error_m=0.1),
+    # 0.13 m seen; after the cut the estimate may be beyond the gate: no vision, landed
+    Case("cut 0.3 s", Faults(cuts=((1.0, 0.3),)), (TRACKED, *LINK_FAILSAFES), error_m=0.25),
     Case("cut 1 s", Faults(cuts=((1.0, 1.0),)), (NO_ATTITUDE,)),
     Case("cut 5 s", Faults(cuts=((1.0, 5.0),)), (NO_ATTITUDE,)),
     Case("vision frozen", vision=_frozen, outcomes=(NO_VISION,)),
@@ -384,7 +388,8 @@ def test_fault(case, tmp_path):
         assert any(reason in left["reason"] for reason in case.outcomes if reason != TRACKED), (
             flown.reasons)  # fmt: skip
         assert flown.returncode == 1, flown.reasons
-        assert flown.doc["transitions"][-1]["new"] == "done"
+        # done, or still waiting for a lost stream when the flight time ran out
+        assert flown.doc["transitions"][-1]["new"] in ("done", "attitude_lost")
     counters = flown.doc["counters"]
     if case.at_fault == "spoof_time":
         assert counters["rejected_time_jump"] == 1

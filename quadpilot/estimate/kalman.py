@@ -20,12 +20,14 @@ steps wait for ``catch_up``, which the flight loop runs after the setpoint
 is out (anything that needs P runs it first, so results never depend on
 whether it was called).
 
-Every update passes an innovation gate first, as PX4's EKF2 and ArduPilot's
-EKF3 gate theirs: the innovation y = z − ŷ with S = H P Hᵀ + R must have
-yᵀ S⁻¹ y within the chi-square quantile of its dimension at
-``gate_probability`` (a measurement that consistent with the estimate is
-that unlikely to be wrong); one beyond it — a vision jump, a frozen camera
-the vehicle has moved away from — is not fused and is counted (``gated``).
+The vision system's outputs (``GATED``: position and velocity) pass an
+innovation gate first, as PX4's EKF2 and ArduPilot's EKF3 gate external
+vision: their innovation y with covariance S (the rows of H P Hᵀ + R) must
+have yᵀ S⁻¹ y within the chi-square quantile of its dimension at
+``gate_probability``; beyond it — a vision jump, a frozen camera the vehicle
+has moved away from — they are not fused and are counted (``gated``), the
+rest of the update (the attitude) is.  The attitude is not gated: the gyro's
+noise is so small that a gate would lock the estimate out of its own rates.
 
 Late measurements (``fusion_delay_s`` L > 0), as PX4's EKF2 fuses them
 (``EKF2_EV_DELAY``: a fusion time horizon behind now, and an output
@@ -66,6 +68,7 @@ PAPER_INITIAL_ERROR = MappingProxyType({
 # A genuine measurement fails the gate this rarely (about once in 10⁹ updates, a
 # thousand hours at 300 updates a second); a 2 m vision jump is 40,000 on 1 cm noise.
 DEFAULT_GATE_PROBABILITY = 1e-9
+GATED = frozenset({"X", "Y", "Z", "u", "v", "w"})  # what the vision system measures
 
 
 class MeasurementRejected(ValueError):
@@ -240,21 +243,27 @@ class StateEstimator:
         the innovation gate, nothing but the count and why (returned)."""
         self.catch_up()  # the gain needs this tick's prior (or the last update's) P
         names = tuple(values)
-        H, D, trim_y, R, gate = self._rows(names)
+        H, D, trim_y, R, gated_rows, gate = self._rows(names)
         z = np.fromiter(values.values(), float, len(names))
         y_pred = H @ self.kf.x + trim_y + D @ u_held
         if "psi" in values:  # heading innovation taken on the circle
             i = names.index("psi")
             z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
         PHT = self.kf.P @ H.T
-        S_inv = np.linalg.inv(H @ PHT + R)
+        S = H @ PHT + R
         y = z - y_pred
-        chi_square = float(y @ S_inv @ y)
-        if not chi_square <= gate:
-            self.gated += 1
-            return (f"innovation gate: {', '.join(names)} χ² {chi_square:.3g} > {gate:.3g} "
-                    f"(off by {np.array2string(y, precision=3)}): not fused")  # fmt: skip
-        K = PHT @ S_inv
+        if gated_rows:
+            yv = y[gated_rows]
+            chi_square = float(yv @ np.linalg.solve(S[np.ix_(gated_rows, gated_rows)], yv))
+            if not chi_square <= gate:
+                self.gated += 1
+                rest = {k: v for k, v in values.items() if k not in GATED}
+                if rest:
+                    self._fuse(rest, u_held)
+                shown = ", ".join(names[i] for i in gated_rows)
+                return (f"innovation gate: {shown} χ² {chi_square:.3g} > {gate:.3g} (off by "
+                        f"{np.array2string(yv, precision=3)}): not fused")  # fmt: skip
+        K = PHT @ np.linalg.inv(S)
         self.kf.x = self.kf.x + K @ y
         self._update_due = (K, H, R)
         return None
@@ -290,8 +299,8 @@ class StateEstimator:
         return self._ticks[at]
 
     def _rows(self, names: tuple[str, ...]):
-        """(H, D, trim outputs, R, the gate's χ² bound) for a set of measured outputs,
-        built once per set."""
+        """(H, D, trim outputs, R, the rows the gate checks, its χ² bound) for a set of
+        measured outputs, built once per set."""
         cached = self._rows_of.get(names)
         if cached is None:
             rows = [self._out_row[k] for k in names]
@@ -300,9 +309,10 @@ class StateEstimator:
                 self.gains.model.D[rows],
                 np.array([self.gains.trim_x[self._out_state[k]] for k in names]),
                 self.gains.kalman.Rd[np.ix_(rows, rows)],
+                [i for i, k in enumerate(names) if k in GATED],
                 math.inf
                 if self.gate_probability is None
-                else float(chi2.isf(self.gate_probability, len(names))),
+                else float(chi2.isf(self.gate_probability, sum(k in GATED for k in names))),
             )
             self._rows_of[names] = cached
         return cached
