@@ -14,8 +14,9 @@ that go with a state (land, stop sending).  States:
   sending, so the flight controller's own setpoint-loss failsafe acts.  If the
   stream comes back within ``resume_s`` (vehicle time) and a heartbeat sent
   since the loss began still shows the setpoint mode, we track again from a
-  restarted estimate (a failsafe that took over ends the flight), later we land; DONE once the vehicle disarms, or when
-  its heartbeat has been silent for ``heartbeat_timeout_s`` (it is lost);
+  restarted estimate (a failsafe that took over ends the flight), later we
+  land; DONE once the vehicle disarms, or when its heartbeat has been silent
+  for ``heartbeat_timeout_s`` (it is lost);
 * DONE — nothing more to do (landed, lost, disarmed or taken over by someone else).
 
 Loss of control while flying — tilt beyond ``max_tilt_rad``, a body rate
