@@ -24,6 +24,7 @@ from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import PROFILES, VehicleProfile
 from quadpilot.link.signing import SigningKey
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
+from quadpilot.model.frames import compile_kernels
 from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
 from quadpilot.reference.base import Trajectory, depth_below_start_m
@@ -110,6 +111,7 @@ def fly(
     autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset,
                           takeoff=takeoff, reference_limits=reference_limits,
                           fusion_delay_s=fusion_delay_s)  # fmt: skip
+    compile_kernels()  # the setpoints' quaternion, the tlog's and decoder's rotations
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll, signing_key=signing_key)  # fmt: skip
     loop = None

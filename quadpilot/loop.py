@@ -62,6 +62,7 @@ from quadpilot.link.connection import LinkStats, VehicleLink
 from quadpilot.link.measurements import MeasurementDecoder, Rejected
 from quadpilot.link.setpoints import encode
 from quadpilot.link.startup import StartupConfig, start_vehicle
+from quadpilot.link.throttle import WarningThrottle
 from quadpilot.link.truth import TRUTH_ORDER, truth_values
 from quadpilot.measurement import POSITION, VELOCITY
 
@@ -99,6 +100,15 @@ class FlightResult:
     filter_rejected: int
 
     @property
+    def counters(self) -> dict[str, int]:
+        """Every count of the flight, flat: the link's, the decoder's rejections per
+        reason (``rejected_*``) and the filter's (``filter_rejected``)."""
+        counts = dataclasses.asdict(self.link_stats)
+        counts.update({f"rejected_{k}": v for k, v in sorted(self.rejected.items())})
+        counts["filter_rejected"] = self.filter_rejected
+        return counts
+
+    @property
     def end_reason(self) -> str | None:
         """Why tracking ended early (None if it tracked to the end)."""
         if self.tracked_to_end:
@@ -125,6 +135,7 @@ class FlightLoop:
         gains = autopilot.gains
         self.dt_s = gains.dt_s
         self.decoder = MeasurementDecoder(config.startup.velocity_source)
+        self._warn = WarningThrottle(log)  # a bad stream is one line a second, not one a packet
         self.adapter = adapter  # or from start(): the vehicle's thrust factor and yaw gain
         self.tracked_to_end = False  # set by finish: still tracking when flight time ran out
         self.setpoints_sent = 0
@@ -305,7 +316,7 @@ class FlightLoop:
         try:
             m = self.decoder.decode(msg)
         except Rejected as exc:
-            log.warning("rejected: %s", exc)
+            self._warn.warn(exc.reason, "rejected: %s", exc)
             return None
         self._buffer.append(m)
         self._measured.update(m.values)

@@ -8,6 +8,7 @@ import pytest
 
 from quadpilot.autopilot import Autopilot, FlightState, Request, SupervisorLimits, VehicleReport
 from quadpilot.autopilot.supervisor import Health, supervise
+from quadpilot.estimate.kalman import DEFAULT_GATE_PROBABILITY
 from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
 from quadpilot.reference.plan import Phase, Takeoff
 
@@ -38,8 +39,9 @@ def _fly(autopilot, ticks, t0_s=0.0, **kw):
     return decisions
 
 
-def _tracking(gains, **limits):
-    ap = Autopilot(gains, "hold", limits=SupervisorLimits(**limits))
+def _tracking(gains, gate_probability=DEFAULT_GATE_PROBABILITY, **limits):
+    ap = Autopilot(gains, "hold", limits=SupervisorLimits(**limits),
+                   gate_probability=gate_probability)  # fmt: skip
     _fly(ap, 10)
     assert ap.state == S.TRACKING
     return ap
@@ -84,8 +86,10 @@ def test_vision_silent_holds_level_then_lands_then_done_when_disarmed(gains):
 
 def test_estimate_outside_the_box_lands(gains):
     box_m = 0.2
-    ap = _tracking(gains, box_half_m=box_m)
-    decisions = _fly(ap, 200, t0_s=_next_t_s(ap), x_m=0.5)  # vision has jumped 0.5 m away
+    # vision jumped 0.5 m away, and no innovation gate refuses it (the box is the
+    # failsafe behind the gate: an estimate that drifts off for any reason)
+    ap = _tracking(gains, gate_probability=None, box_half_m=box_m)
+    decisions = _fly(ap, 200, t0_s=_next_t_s(ap), x_m=0.5)
     at = next(i for i, d in enumerate(decisions) if d.state == S.LANDING)
     land = decisions[at]
     assert at > 0
@@ -149,6 +153,21 @@ def test_a_resume_with_a_fusion_delay_keeps_fusing_late_vision(gains):
     resumed = _fly(ap, 20, t0_s=t + 0.5, x_m=0.1)  # the reset tick predicts like any other
     assert [d.state for d in resumed] == [S.TRACKING] * 20
     assert resumed[-1].estimate[0] == pytest.approx(0.1, abs=0.02)
+
+
+def test_a_lost_link_resumes_only_on_a_heartbeat_sent_since_the_loss(gains):
+    """The mode of a heartbeat older than the loss says nothing about the vehicle's
+    failsafe: wait (sending nothing) for a newer one, then track again or stop."""
+    for mode_now, state_after in ((True, S.TRACKING), (False, S.DONE)):
+        ap = _tracking(gains)
+        t = ap.t0_s + ap.t_s
+        ap.step(t, [], VehicleReport(attitude_age_s=0.6, heartbeat_age_s=0.7))
+        stale = ap.step(t + 1.0, _measurements(t + 1.0), VehicleReport(heartbeat_age_s=1.2))
+        assert stale.state == S.ATTITUDE_LOST and stale.transition is None and stale.u is None
+        fresh = VehicleReport(heartbeat_age_s=0.1, in_setpoint_mode=mode_now)
+        back = ap.step(t + 1.01, _measurements(t + 1.01), fresh)
+        assert back.state == state_after
+    assert "failsafe left the setpoint mode" in back.transition.reason
 
 
 def test_a_vehicle_past_the_tilt_limit_lands(gains):

@@ -37,7 +37,8 @@ def test_demo_exits_zero_and_writes_plots_and_metrics(demo):
     assert proc.returncode == 0, proc.stderr
     printed = json.loads(proc.stdout)  # --json: exactly one object on stdout
     transitions = printed.pop("transitions")  # the flight's, with their reasons
-    assert [tr["to"] for tr in transitions] == ["tracking", "landing", "done"]
+    assert printed.pop("counters")["sent"] > 0
+    assert [tr["new"] for tr in transitions] == ["tracking", "landing", "done"]
     assert all(tr["reason"] for tr in transitions)
     assert set(printed) == METRIC_KEYS
     summary = json.loads((out / "metrics.json").read_text())
@@ -56,7 +57,7 @@ def test_report_reproduces_the_demo_metrics_from_its_log(demo, capsys):
     report_dir = out / "report"
     assert main(["report", str(out / "flight.csv"), "--out", str(report_dir), "--json"]) == 0
     flown = json.loads(proc.stdout)
-    del flown["transitions"]  # the flight's own; a log has only its metrics
+    del flown["transitions"], flown["counters"]  # the flight's own; a log has its metrics
     assert json.loads(capsys.readouterr().out) == flown
     assert (report_dir / "tracking_error.png").read_bytes()[:4] == PNG_MAGIC
 

@@ -76,7 +76,7 @@ def test_resident_memory_stays_flat_over_ten_minutes_at_250_hz(gains_250hz, tmp_
         fly = subprocess.Popen(
             [sys.executable, "-m", "quadpilot", "fly", "--connect", f"udpout:127.0.0.1:{port}",
              "--gains", str(gains_250hz), "--trajectory", "hold", "--duration", f"{LATE_S + 5:g}",
-             "--preflight-window", "0", "--log", str(tmp_path), "--json"],
+             "--preflight-window", "0", "--start", "hover", "--log", str(tmp_path), "--json"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         samples = {}

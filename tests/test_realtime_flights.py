@@ -58,7 +58,7 @@ def test_preflight_passes_then_the_spiral_flies_from_the_ground_and_lands(tmp_pa
                             "--json")  # fmt: skip
     assert flight.returncode == 0, flight.stderr  # tracked to the end and touched down
     m = json.loads(flight.stdout)
-    assert [tr["to"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
+    assert [tr["new"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
     assert "touched down" in m["transitions"][1]["reason"]
     assert m["steady_rms_error_m"] <= STEADY_RMS_MAX_M
     assert m["saturated_fraction"] <= SATURATED_MAX
@@ -74,5 +74,5 @@ def test_hold_one_metre_up_takes_off_holds_and_lands(tmp_path, personality):
                             "--duration", "8", "--json")  # fmt: skip
     assert flight.returncode == 0, flight.stderr
     m = json.loads(flight.stdout)
-    assert [tr["to"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
+    assert [tr["new"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
     assert m["steady_max_error_m"] <= STEADY_RMS_MAX_M  # 5 s on: held within 1 cm

@@ -453,7 +453,8 @@ def test_quadpilot_fly_with_the_key_flies_a_signed_sitl(tmp_path):
         done = subprocess.run(
             [sys.executable, "-m", "quadpilot", "fly", "--connect",
              f"udpout:127.0.0.1:{server.address[1]}", "--signing-key", path, "--gains",
-             str(gains), "--duration", f"{FLIGHT_S:g}", "--preflight-window", "0", "--json"],
+             str(gains), "--duration", f"{FLIGHT_S:g}", "--preflight-window", "0", "--start",
+             "hover", "--json"],
             capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         refused = server.bad.refusals

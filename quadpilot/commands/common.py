@@ -166,16 +166,19 @@ def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
                         f"them (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
 
 
-def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:
-    """The metrics table and the flight's state transitions, or exactly one JSON object
-    (its ``transitions`` too, when there are any; ``metrics`` None: none to show)."""
+def print_metrics(name: str, metrics, as_json: bool, transitions=(), counters=None) -> None:
+    """The metrics table (and the flight's state transitions, and the nonzero
+    ``counters``: name -> count), or exactly one JSON object (with both, when given;
+    ``metrics`` None: a flight with none to show)."""
     from quadpilot.metrics import format_table
 
     if as_json:
         doc = {} if metrics is None else metrics.to_dict()
         if transitions:
-            doc["transitions"] = [{"t_s": tr.t_s, "from": str(tr.old), "to": str(tr.new),
+            doc["transitions"] = [{"t_s": tr.t_s, "old": str(tr.old), "new": str(tr.new),
                                    "reason": tr.reason} for tr in transitions]  # fmt: skip
+        if counters is not None:
+            doc["counters"] = dict(counters)
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
         return
@@ -183,6 +186,9 @@ def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:
         print(format_table({name: metrics}))
     for tr in transitions:
         print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
+    if counters:
+        shown = ", ".join(f"{k} {v}" for k, v in counters.items() if v)
+        print(f"  counted: {shown or 'nothing'}")
 
 
 def print_checks(checks) -> None:

@@ -108,11 +108,11 @@ def report(result, args, name: str, from_ground: bool = False) -> int:
     try:
         metrics = result.record.metrics(settle_s=args.settle)
     except FlightLogError as exc:  # it never flew the trajectory: say how it ended
-        print_metrics(name, None, args.json, result.transitions)
+        print_metrics(name, None, args.json, result.transitions, result.counters)
         print(f"flight did not track its trajectory ({exc}): {result.end_reason}",
               file=sys.stderr)  # fmt: skip
         return 1
-    print_metrics(name, metrics, args.json, result.transitions)
+    print_metrics(name, metrics, args.json, result.transitions, result.counters)
     if not result.tracked_to_end:
         print(f"flight did not track to its end: {result.end_reason}", file=sys.stderr)
         return 1
