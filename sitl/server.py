@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from quadpilot.link.wire import param_id
+from quadpilot.model import frames
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.fc_loop import resolve_fc_loop
@@ -99,6 +100,10 @@ class SitlServer:
         airframe = load_airframe(config.airframe_path)
         fc_loop = resolve_fc_loop(config.fc_loop or p.fc_loop, airframe)
         self.plant = Plant.from_airframe(airframe, fc_loop)
+        # Compiled before any link opens: no client waits on a first-tick compile.
+        log.info("SITL compiling the physics (numba: tens of seconds once, then cached)")
+        self.plant.warm_up()
+        frames.warm_up()
         trim = hover_trim(self.plant, "attitude")
         defaults = {s.name: s.default for s in p.params}
         fill = {p.hover_param: trim.u[3]} if math.isnan(defaults[p.hover_param]) else {}
@@ -170,8 +175,7 @@ class SitlServer:
         return self.transport.address
 
     def start(self) -> None:
-        """Compile the physics, then listen: no client waits on a first-tick compile."""
-        self.vehicle.plant.warm_up()
+        """Listen (the kernels were compiled when the server was built)."""
         self.transport.open()
         for line in self.transport.describe():
             log.info("SITL %s link: %s", self.personality.name, line)

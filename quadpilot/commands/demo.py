@@ -20,7 +20,11 @@ import subprocess
 import sys
 import time
 
-from quadpilot.commands.common import add_flight_arguments, add_noise_arguments
+from quadpilot.commands.common import (
+    add_filter_argument,
+    add_flight_arguments,
+    add_noise_arguments,
+)
 
 HELP = "fly the descending spiral over MAVLink against the built-in SITL (lockstep) and plot it"
 CLEARANCE_M = 2.0  # lowest point of the trajectory above the ground
@@ -32,6 +36,7 @@ PROGRESS_EVERY_S = 5.0
 
 def add_arguments(p) -> None:
     add_flight_arguments(p, duration_help="seconds of flight time to track")
+    add_filter_argument(p)
     add_noise_arguments(p, "in the SITL's sensors and its wind")
     p.add_argument("--out", default=os.path.join("out", "demo"), metavar="DIR",
                    help="output directory (default: out/demo)")  # fmt: skip
@@ -81,12 +86,20 @@ def start_sitl(args, height_m: float, gains, out_dir: str) -> tuple[subprocess.P
         if proc.poll() is not None:
             raise UserError(f"the SITL exited with status {proc.returncode} (see {log_path})")
         if not told and time.monotonic() - started > SITL_SLOW_S:
-            print("demo: the SITL is still starting: on a first run numba compiles its "
-                  "physics (tens of seconds on a small machine)", file=sys.stderr)  # fmt: skip
+            print(f"demo: the SITL is not ready after {SITL_SLOW_S:g} s; it is at: "
+                  f"{_last_line(log_path)} (waiting up to {SITL_START_TIMEOUT_S:g} s)",
+                  file=sys.stderr)  # fmt: skip
             told = True
         time.sleep(0.05)
     stop_sitl(proc)
     raise UserError(f"the SITL was not ready within {SITL_START_TIMEOUT_S:g} s (see {log_path})")
+
+
+def _last_line(path: str) -> str:
+    """The last line a log has so far (what a starting process is doing)."""
+    with open(path, errors="replace") as f:
+        lines = [line.strip() for line in f if line.strip()]
+    return lines[-1] if lines else "(nothing logged yet: importing)"
 
 
 def stop_sitl(proc: subprocess.Popen) -> None:
@@ -137,7 +150,7 @@ def run(args) -> int:
         result = fly(
             f"udpout:127.0.0.1:{port}", gains, args.trajectory, vehicle="sitl",
             duration_s=args.duration, log_dir=args.out, initial_offset=PAPER_INITIAL_ERROR,
-            on_tick=None if args.json else _progress(args.duration),
+            on_tick=None if args.json else _progress(args.duration), estimator=args.filter,
         )  # fmt: skip
     finally:
         stop_sitl(proc)

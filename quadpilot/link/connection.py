@@ -66,6 +66,7 @@ from quadpilot.link.vision_source import (
     VisionSourceError,
 )
 from quadpilot.link.wire import FORCE_DISARM_MAGIC, mavlink, mavutil, param_id
+from quadpilot.model import frames
 
 log = logging.getLogger("quadpilot.link")
 
@@ -206,6 +207,7 @@ class VehicleLink:
         self._param_encoding: ParamEncoding | None = None
         self._param_types: dict[str, int] = {}
         self._warn = WarningThrottle(log)
+        frames.warm_up()  # the setpoint and velocity conversions, before any packet
 
     def __repr__(self) -> str:
         signed = "signed" if self._signing_key else "unsigned"

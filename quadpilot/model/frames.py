@@ -69,6 +69,18 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
     return out
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) these kernels now, for callers from Python.
+
+    The link converts setpoints and velocities with them and the SITL its
+    telemetry and setpoints: compiled at their first packet, they would stall
+    it for seconds on a fresh install.
+    """
+    rotation_ned_frd(0.0, 0.0, 0.0)
+    euler_rates(0.0, 0.0, 0.0, 0.0, 0.0)
+    euler_from_quaternion(quaternion_from_euler(0.0, 0.0, 0.0))
+
+
 def wrap_pi(angle_rad: float) -> float:
     """Angle wrapped into [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
