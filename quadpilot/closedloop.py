@@ -180,10 +180,12 @@ def simulate_closed_loop(
     vision_latency_s: float = 0.0,
     latency_compensation: bool = True,
     fc_loop: FcLoop | None = None,
+    estimator: str = "full",
 ) -> FlightRecord:
     """Fly ``trajectory`` for ``duration_s`` of trajectory time with the design in
     ``gains`` on the nonlinear ``airframe`` (attitude interface: through
-    ``fc_loop``, default the airframe's emulated loop).
+    ``fc_loop``, default the airframe's emulated loop), estimating with ``estimator``
+    (``Autopilot``'s: "full" or "steady").
 
     The vehicle starts at trim (``start="hover"``) or resting on the ground
     (``"ground"``: Z = 0, the flight takes off by ``takeoff`` first and lands
@@ -210,7 +212,7 @@ def simulate_closed_loop(
     autopilot = Autopilot(
         gains, trajectory, limits=limits, initial_std=initial_error, initial_estimate=x0_est,
         reference_limits=reference_limits, takeoff=takeoff if start == "ground" else None,
-        fusion_delay_s=vision_latency_s if latency_compensation else 0.0,
+        fusion_delay_s=vision_latency_s if latency_compensation else 0.0, estimator=estimator,
     )  # fmt: skip
     gust_std = None
     if noise is not None:

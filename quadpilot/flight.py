@@ -64,13 +64,14 @@ def fly(
     force: bool = False,
     busy_poll: bool = False,
     on_tick: Callable[[FlightLoop], None] | None = None,
+    estimator: str = "full",
 ) -> FlightResult:
     """Connect, preflight, fly ``trajectory`` for ``duration_s`` of flight time, land.
 
     ``preflight_window_s`` None skips the preflight (the demo's own SITL);
     ``on_preflight`` receives the checks (e.g. to print their table).  With
     ``log_dir``, DIR/flight.tlog holds every MAVLink packet and DIR/flight.csv
-    one row per tick.
+    one row per tick.  ``estimator``: the ``Autopilot``'s ("full" or "steady").
     """
     profile = profile_named(vehicle)
     config = config or LoopConfig()
@@ -82,7 +83,8 @@ def fly(
         tlog, csv_path = os.path.join(log_dir, "flight.tlog"), os.path.join(log_dir, "flight.csv")
     # Built (and its kernels compiled) before the vehicle is contacted: nothing slow
     # may come between our commands and their acknowledgements.
-    autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset)
+    autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset,
+                          estimator=estimator)  # fmt: skip
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll)  # fmt: skip
     loop = None

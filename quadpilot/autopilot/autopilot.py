@@ -57,6 +57,7 @@ from quadpilot.autopilot.supervisor import (
 )
 from quadpilot.control.servo import ServoLaw
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR, MeasurementRejected, StateEstimator
+from quadpilot.estimate.steady import SteadyStateEstimator
 from quadpilot.gainfile import Gains
 from quadpilot.measurement import POSITION, VELOCITY, Measurement
 from quadpilot.model import state as S
@@ -111,6 +112,9 @@ class Decision:
     clipped: np.ndarray  # (m,) which inputs were clipped
 
 
+ESTIMATORS = {"full": StateEstimator, "steady": SteadyStateEstimator}
+
+
 class Autopilot:
     """Runtime state of one flight: estimator, servo, plan, shaper, supervisor state."""
 
@@ -126,16 +130,21 @@ class Autopilot:
         reference_limits: ReferenceLimits | None = None,
         takeoff: Takeoff | None = None,
         fusion_delay_s: float = 0.0,
+        estimator: str = "full",
     ):
         """``reference_limits`` None: ``limits_for(gains)``; ``takeoff`` None: the vehicle
         starts in the air; ``fusion_delay_s`` > 0 fuses every measurement at its capture
-        time, that far behind now (the vision latency; 0: on arrival)."""
+        time, that far behind now (the vision latency; 0: on arrival); ``estimator``
+        one of ``ESTIMATORS``: "full" the time-varying filter, "steady" the design's
+        stationary gain (every output once a tick, on time: ``estimate.steady``)."""
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}")
         self.gains, self.limits = gains, limits
         self._trajectory_spec = trajectory
         self.takeoff = takeoff
         self._initial_std = dict(initial_std)
-        self.estimator = StateEstimator(gains, initial_std=self._initial_std,
-                                        fusion_delay_s=fusion_delay_s)  # fmt: skip
+        self.estimator = ESTIMATORS[estimator](gains, initial_std=self._initial_std,
+                                               fusion_delay_s=fusion_delay_s)  # fmt: skip
         self.servo = ServoLaw(gains)
         self.reference_limits = reference_limits or limits_for(gains)
         self.shaper: ReferenceShaper | None = None

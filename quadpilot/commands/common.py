@@ -70,6 +70,15 @@ def add_flight_arguments(p: argparse.ArgumentParser, duration_help: str) -> None
     add_settle_argument(p)
 
 
+def add_filter_argument(p: argparse.ArgumentParser) -> None:
+    """Which state estimator flies (``Autopilot``'s ``estimator``)."""
+    p.add_argument("--filter", choices=("full", "steady"), default="full",
+                   help="full: the time-varying Kalman filter, right for multi-rate, irregular "
+                        "or late measurements (the default); steady: the design's stationary "
+                        "gain (kf_K), one product a tick, right only when vision, velocity and "
+                        "gyro all arrive once a tick, on time")  # fmt: skip
+
+
 def add_noise_arguments(p: argparse.ArgumentParser, where: str) -> None:
     p.add_argument("--noise", choices=("none", "paper"), default="none",
                    help=f"paper: sensor errors and gusts as white noise, {where}")  # fmt: skip

@@ -22,6 +22,7 @@ import sys
 
 from quadpilot.commands.common import (
     add_connection_arguments,
+    add_filter_argument,
     add_flight_arguments,
     add_preflight_arguments,
     positive,
@@ -34,6 +35,7 @@ BLAS_THREADS = 1  # scripts/bench_loop.py: one thread is faster for the filter's
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_flight_arguments(p, duration_help="seconds of flight time to track")
+    add_filter_argument(p)
     add_connection_arguments(p)
     add_vision_timeout_argument(p)
     p.add_argument("--log", metavar="DIR", help="write DIR/flight.tlog and DIR/flight.csv")
@@ -119,6 +121,6 @@ def run(args) -> int:
         log_dir=args.log, limits=SupervisorLimits(vision_timeout_s=args.vision_timeout),
         config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
-        busy_poll=args.busy_poll,
+        busy_poll=args.busy_poll, estimator=args.filter,
     )  # fmt: skip
     return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink")

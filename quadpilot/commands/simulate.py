@@ -15,6 +15,7 @@ import math
 import sys
 
 from quadpilot.commands.common import (
+    add_filter_argument,
     add_flight_arguments,
     add_noise_arguments,
     add_reference_arguments,
@@ -29,6 +30,7 @@ HELP = "fly a trajectory on the nonlinear model in one process and print trackin
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_flight_arguments(p, duration_help="simulated seconds on the trajectory")
     add_reference_arguments(p)
+    add_filter_argument(p)
     add_noise_arguments(p, "in the simulated sensors and the plant")
     p.add_argument("--start", choices=("hover", "ground"), default="hover",
                    help="hover at the start point (the paper's), or rest on the ground "
@@ -52,6 +54,7 @@ def run(args) -> int:
     from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
     from quadpilot.commands.common import print_metrics
     from quadpilot.designs import load_design
+    from quadpilot.errors import UserError
     from quadpilot.reference.plan import Takeoff
     from quadpilot.reference.shaping import limits_for
     from quadpilot.reference.spec import parse_trajectory
@@ -60,6 +63,12 @@ def run(args) -> int:
         args.airframe, args.gains, interface=args.interface, n_integrators=args.integrators
     )
     parse_trajectory(args.trajectory)  # a bad spec fails here, before the flight
+    compensated = args.vision_latency_ms > 0 and not args.no_latency_compensation
+    if args.filter == "steady" and compensated:
+        raise UserError(
+            "--filter steady fuses on arrival: late vision compensated at its "
+            "capture time needs --filter full (or --no-latency-compensation)"
+        )
     vehicle = airframe.scaled(mass=args.mass_scale, inertia=args.inertia_scale)
     noise = None
     if args.noise == "paper":
@@ -71,7 +80,7 @@ def run(args) -> int:
         reference_limits=limits_for(gains, tilt_limit_rad=args.tilt_limit,
                                     horizontal_speed_m_s=args.max_speed),
         vision_latency_s=args.vision_latency_ms * 1e-3,
-        latency_compensation=not args.no_latency_compensation,
+        latency_compensation=not args.no_latency_compensation, estimator=args.filter,
     )  # fmt: skip
     name = f"{args.interface} {args.integrators}-int"
     print_metrics(name, record.metrics(settle_s=args.settle), args.json)
