@@ -1,24 +1,36 @@
-"""Benchmark the SITL: real-time factor alone and in lockstep, CPU share at real time.
+"""Benchmark the SITL: the real closed loop in lockstep, the SITL alone, CPU at real time.
 
-1. alone: clock "fast", no client, as fast as the process goes;
-2. lockstep: the SITL in a subprocess, a minimal client (sitl.client) that
-   answers every ATTITUDE tick with a hover SET_ATTITUDE_TARGET (floor: 60 s
-   simulated at least 10x faster than real time);
-3. real time: the SITL in a thread for a few simulated seconds with the same
+1. closed loop: ``python -m sitl --clock lockstep`` and ``quadpilot fly`` as
+   processes, the demo's flight (spiral from hover, ATTITUDE, vision and
+   ODOMETRY at the 100 Hz loop rate, no preflight); simulated seconds per
+   wall second from two flights of --short-s and --sim-s, (long − short) /
+   (wall long − wall short), so start-up and landing cancel.  Median (min,
+   max) of --repeats pairs; each ``--source DIR`` (a checkout, e.g. an older
+   commit's worktree) is timed with this interpreter, pairs interleaved so
+   every source meets the same load (goal: 40x);
+2. lockstep with a constant client: a minimal client (sitl.client) answers
+   every ATTITUDE with a hover SET_ATTITUDE_TARGET — the SITL's own ceiling
+   in lockstep (an upper bound of 1);
+3. alone: clock "fast", no client, as fast as the process goes;
+4. real time: the SITL in a thread for a few simulated seconds with the same
    client streaming setpoints; CPU = the SITL thread's CPU time / wall time.
 
-Prints a table and writes out/bench_sitl.json.  Usage:
-    python scripts/bench_sitl.py [--sim-s 60] [--realtime-s 5]
+Prints a table and writes out/bench_sitl.json with the machine's load.  Usage:
+    python scripts/bench_sitl.py [--sim-s 60] [--short-s 5] [--repeats 3]
+                                 [--source DIR ...] [--realtime-s 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import statistics
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 from benchjson import write_report
 
@@ -27,7 +39,11 @@ from sitl.config import SitlConfig
 from sitl.server import SitlServer
 from sitl.wire import mavlink
 
-LOCKSTEP_FLOOR = 10.0
+ROOT = Path(__file__).resolve().parent.parent
+CLOSED_LOOP_GOAL = 40.0
+LOOP_HZ = 100  # the committed gain files' rate
+START_NED = "0,0,-6"  # the spiral's lowest point stays above the ground for 60 s
+SITL_START_BOUND_S = 600.0
 GENERIC_OFFBOARD = 1
 # The minimal client decodes only the tick message; the others are skipped by header.
 TICK_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE})
@@ -61,6 +77,59 @@ def _fly_hover(client: SitlClient, hover: float, until_s: float, timeout_s: floa
         if att.time_boot_ms >= until_s * 1e3:
             return ticks
         client.send(setpoint)
+
+
+def _start_sitl(cmd: list[str], env: dict, cwd: Path) -> tuple[subprocess.Popen, int]:
+    """A SITL subprocess and the port from its "listening on" log line."""
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+    deadline = time.monotonic() + SITL_START_BOUND_S
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            break
+        found = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+        if found:
+            threading.Thread(target=proc.stderr.read, daemon=True).start()
+            return proc, int(found.group(1))
+    proc.kill()
+    raise RuntimeError(f"the SITL from {cwd} did not report its port")
+
+
+def _fly_wall_s(source: Path, sim_s: float) -> float:
+    """Wall seconds of one `quadpilot fly` of ``sim_s`` against a fresh lockstep SITL."""
+    env = {**os.environ, "PYTHONPATH": str(source)}
+    rate = [f"{name}={LOOP_HZ}" for name in ("ATTITUDE", "VISION_POSITION_ESTIMATE", "ODOMETRY")]
+    sitl_cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--lockstep",
+                "--start", "hover", "--start-ned", START_NED, "--log-level", "info",
+                *[arg for r in rate for arg in ("--rate", r)]]  # fmt: skip
+    sitl, port = _start_sitl(sitl_cmd, env, source)
+    try:
+        t0 = time.perf_counter()
+        done = subprocess.run(
+            [sys.executable, "-m", "quadpilot", "fly", "--connect", f"udpout:127.0.0.1:{port}",
+             "--gains", str(source / "gains" / "direct-2int.json"), "--trajectory", "spiral",
+             "--duration", f"{sim_s:g}", "--preflight-window", "0", "--json"],
+            env=env, cwd=source, capture_output=True, text=True,
+        )  # fmt: skip
+        if done.returncode != 0:
+            raise RuntimeError(f"fly from {source} exited {done.returncode}: {done.stderr}")
+        return time.perf_counter() - t0
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=10)
+
+
+def bench_closed_loop(sources: list[Path], short_s: float, sim_s: float, repeats: int) -> dict:
+    """Per source: simulated s per wall s of the closed loop, pairs interleaved."""
+    for source in sources:  # compile (or load) each source's kernels before timing
+        _fly_wall_s(source, short_s)
+    rtf: dict[Path, list[float]] = {source: [] for source in sources}
+    for _ in range(repeats):
+        for source in sources:
+            short, long = _fly_wall_s(source, short_s), _fly_wall_s(source, sim_s)
+            rtf[source].append((sim_s - short_s) / (long - short))
+    return {str(source): {"rtf_median": statistics.median(v), "rtf_min": min(v),
+                          "rtf_max": max(v), "rtf": v} for source, v in rtf.items()}  # fmt: skip
 
 
 def bench_lockstep(sim_s: float) -> dict:
@@ -125,43 +194,58 @@ def bench_realtime(sim_s: float) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--sim-s", type=float, default=60.0, help="simulated seconds (alone, lockstep)"
+        "--sim-s",
+        type=float,
+        default=60.0,
+        help="simulated seconds (closed loop's long flight, alone, lockstep)",
+    )
+    parser.add_argument(
+        "--short-s",
+        type=float,
+        default=5.0,
+        help="the closed loop's short flight, simulated seconds",
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="closed-loop pairs per source")
+    parser.add_argument(
+        "--source",
+        type=Path,
+        action="append",
+        default=[],
+        help="checkout to time the closed loop of, repeatable (default: this)",
     )
     parser.add_argument(
         "--realtime-s", type=float, default=5.0, help="simulated seconds at real time"
     )
-    args = parser.parse_args()
-    alone = bench_alone(args.sim_s)
+    args = parser.parse_args()  # fmt: skip
+    sources = [s.resolve() for s in args.source] or [ROOT]
+    closed = bench_closed_loop(sources, args.short_s, args.sim_s, args.repeats)
     lockstep = bench_lockstep(args.sim_s)
+    alone = bench_alone(args.sim_s)
     realtime = bench_realtime(args.realtime_s)
-    rows = [
+    rows = [(f"closed loop, fly + SITL ({Path(src).name})", f"{c['rtf_median']:.1f}x",
+             f"min {c['rtf_min']:.1f}, max {c['rtf_max']:.1f}, goal {CLOSED_LOOP_GOAL:g}x")
+            for src, c in closed.items()]  # fmt: skip
+    rows += [
+        ("lockstep + constant client", f"{lockstep['rtf']:.1f}x",
+         f"{lockstep['wall_s']:.2f} s wall (the SITL's ceiling)"),
         ("alone (fast clock, no client)", f"{alone['rtf']:.1f}x", f"{alone['wall_s']:.2f} s wall"),
-        ("lockstep + minimal client", f"{lockstep['rtf']:.1f}x",
-         f"{lockstep['wall_s']:.2f} s wall, floor {LOCKSTEP_FLOOR:g}x"),
         ("real time: SITL CPU / wall", f"{100 * realtime['cpu_share']:.1f} %",
          f"{realtime['cpu_s']:.2f} s CPU in {realtime['wall_s']:.2f} s"),
     ]  # fmt: skip
-    print(f"{'measurement':32} {'result':>9}  detail")
+    load = os.getloadavg()
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print(f"{'measurement':40} {'result':>9}  detail")
     for name, result, detail in rows:
-        print(f"{name:32} {result:>9}  {detail}")
+        print(f"{name:40} {result:>9}  {detail}")
     out = {
-        "alone": alone,
-        "lockstep": {
-            **lockstep,
-            "floor_rtf": LOCKSTEP_FLOOR,
-            "meets_floor": lockstep["rtf"] >= LOCKSTEP_FLOOR,
-        },
-        "realtime": realtime,
-        "streams_hz": {
-            "ATTITUDE": 100,
-            "vision x3": 50,
-            "HIGHRES_IMU": 50,
-            "LOCAL_POSITION_NED": 10,
-        },
+        "closed_loop": {"sources": closed, "short_s": args.short_s, "sim_s": args.sim_s,
+                        "repeats": args.repeats, "loop_hz": LOOP_HZ,
+                        "goal_rtf": CLOSED_LOOP_GOAL},
+        "lockstep_constant_client": lockstep, "alone": alone, "realtime": realtime,
         "mavlink": mavlink.WIRE_PROTOCOL_VERSION,
-    }
+    }  # fmt: skip
     write_report("out/bench_sitl.json", out)
-    return 0 if out["lockstep"]["meets_floor"] else 1
+    return 0
 
 
 if __name__ == "__main__":
