@@ -2,11 +2,12 @@
 
 1. closed loop: ``python -m sitl --clock lockstep`` and ``quadpilot fly`` as
    processes, the demo's flight (spiral from hover, ATTITUDE, vision and
-   ODOMETRY at the 100 Hz loop rate, no preflight); simulated seconds per
-   wall second from two flights of --short-s and --sim-s, (long − short) /
-   (wall long − wall short), so start-up and landing cancel.  Median (min,
-   max) of --repeats pairs; each ``--source DIR`` (a checkout, e.g. an older
-   commit's worktree) is timed with this interpreter, pairs interleaved so
+   ODOMETRY at the 100 Hz loop rate, no preflight, logging as the demo
+   does); simulated seconds per wall second from the flight's .tlog: the
+   ATTITUDE clock against the log's wall stamps from 1 s to --sim-s of
+   simulated time (start-up and landing left out).  Median (min, max) of
+   --repeats flights; each ``--source DIR`` (a checkout, e.g. an older
+   commit's worktree) is timed with this interpreter, flights interleaved so
    every source meets the same load (goal: 40x);
 2. lockstep with a constant client: a minimal client (sitl.client) answers
    every ATTITUDE with a hover SET_ATTITUDE_TARGET — the SITL's own ceiling
@@ -16,7 +17,7 @@
    client streaming setpoints; CPU = the SITL thread's CPU time / wall time.
 
 Prints a table and writes out/bench_sitl.json with the machine's load.  Usage:
-    python scripts/bench_sitl.py [--sim-s 60] [--short-s 5] [--repeats 3]
+    python scripts/bench_sitl.py [--sim-s 60] [--repeats 3]
                                  [--source DIR ...] [--realtime-s 5]
 """
 
@@ -28,6 +29,7 @@ import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -42,6 +44,7 @@ from sitl.wire import mavlink
 ROOT = Path(__file__).resolve().parent.parent
 CLOSED_LOOP_GOAL = 40.0
 LOOP_HZ = 100  # the committed gain files' rate
+WINDOW_FROM_S = 1.0  # the closed loop's timing starts at this simulated time
 START_NED = "0,0,-6"  # the spiral's lowest point stays above the ground for 60 s
 SITL_START_BOUND_S = 600.0
 GENERIC_OFFBOARD = 1
@@ -95,8 +98,10 @@ def _start_sitl(cmd: list[str], env: dict, cwd: Path) -> tuple[subprocess.Popen,
     raise RuntimeError(f"the SITL from {cwd} did not report its port")
 
 
-def _fly_wall_s(source: Path, sim_s: float) -> float:
-    """Wall seconds of one `quadpilot fly` of ``sim_s`` against a fresh lockstep SITL."""
+def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> float:
+    """Simulated s per wall s of one `quadpilot fly` of ``sim_s`` against a fresh lockstep
+    SITL: from its .tlog, the ATTITUDE clock (simulated) against the log's wall stamps,
+    over 1 s to ``sim_s`` of the vehicle's clock (start-up and landing left out)."""
     env = {**os.environ, "PYTHONPATH": str(source)}
     rate = [f"{name}={LOOP_HZ}" for name in ("ATTITUDE", "VISION_POSITION_ESTIMATE", "ODOMETRY")]
     sitl_cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--lockstep",
@@ -104,30 +109,38 @@ def _fly_wall_s(source: Path, sim_s: float) -> float:
                 *[arg for r in rate for arg in ("--rate", r)]]  # fmt: skip
     sitl, port = _start_sitl(sitl_cmd, env, source)
     try:
-        t0 = time.perf_counter()
         done = subprocess.run(
             [sys.executable, "-m", "quadpilot", "fly", "--connect", f"udpout:127.0.0.1:{port}",
              "--gains", str(source / "gains" / "direct-2int.json"), "--trajectory", "spiral",
-             "--duration", f"{sim_s:g}", "--preflight-window", "0", "--json"],
+             "--duration", f"{sim_s:g}", "--preflight-window", "0", "--json", "--log", log_dir],
             env=env, cwd=source, capture_output=True, text=True,
         )  # fmt: skip
         if done.returncode != 0:
             raise RuntimeError(f"fly from {source} exited {done.returncode}: {done.stderr}")
-        return time.perf_counter() - t0
     finally:
         sitl.terminate()
         sitl.wait(timeout=10)
+    from pymavlink import mavutil  # after sitl.wire chose MAVLink 2
+
+    log = mavutil.mavlink_connection(os.path.join(log_dir, "flight.tlog"))
+    ticks = []  # (wall s, simulated s)
+    while (msg := log.recv_match(type="ATTITUDE")) is not None:
+        if WINDOW_FROM_S <= msg.time_boot_ms * 1e-3 <= sim_s:
+            ticks.append((msg._timestamp, msg.time_boot_ms * 1e-3))
+    log.close()
+    (w0, s0), (w1, s1) = ticks[0], ticks[-1]
+    return (s1 - s0) / (w1 - w0)
 
 
-def bench_closed_loop(sources: list[Path], short_s: float, sim_s: float, repeats: int) -> dict:
-    """Per source: simulated s per wall s of the closed loop, pairs interleaved."""
-    for source in sources:  # compile (or load) each source's kernels before timing
-        _fly_wall_s(source, short_s)
+def bench_closed_loop(sources: list[Path], sim_s: float, repeats: int) -> dict:
+    """Per source: simulated s per wall s of the closed loop, flights interleaved."""
     rtf: dict[Path, list[float]] = {source: [] for source in sources}
-    for _ in range(repeats):
-        for source in sources:
-            short, long = _fly_wall_s(source, short_s), _fly_wall_s(source, sim_s)
-            rtf[source].append((sim_s - short_s) / (long - short))
+    with tempfile.TemporaryDirectory() as tmp:
+        for source in sources:  # compile (or load) each source's kernels before timing
+            _fly_rtf(source, 2 * WINDOW_FROM_S, tmp)
+        for _ in range(repeats):
+            for source in sources:
+                rtf[source].append(_fly_rtf(source, sim_s, tmp))
     return {str(source): {"rtf_median": statistics.median(v), "rtf_min": min(v),
                           "rtf_max": max(v), "rtf": v} for source, v in rtf.items()}  # fmt: skip
 
@@ -197,15 +210,9 @@ def main() -> int:
         "--sim-s",
         type=float,
         default=60.0,
-        help="simulated seconds (closed loop's long flight, alone, lockstep)",
+        help="simulated seconds (closed loop, alone, lockstep)",
     )
-    parser.add_argument(
-        "--short-s",
-        type=float,
-        default=5.0,
-        help="the closed loop's short flight, simulated seconds",
-    )
-    parser.add_argument("--repeats", type=int, default=3, help="closed-loop pairs per source")
+    parser.add_argument("--repeats", type=int, default=3, help="closed-loop flights per source")
     parser.add_argument(
         "--source",
         type=Path,
@@ -218,7 +225,7 @@ def main() -> int:
     )
     args = parser.parse_args()  # fmt: skip
     sources = [s.resolve() for s in args.source] or [ROOT]
-    closed = bench_closed_loop(sources, args.short_s, args.sim_s, args.repeats)
+    closed = bench_closed_loop(sources, args.sim_s, args.repeats)
     lockstep = bench_lockstep(args.sim_s)
     alone = bench_alone(args.sim_s)
     realtime = bench_realtime(args.realtime_s)
@@ -238,7 +245,7 @@ def main() -> int:
     for name, result, detail in rows:
         print(f"{name:40} {result:>9}  {detail}")
     out = {
-        "closed_loop": {"sources": closed, "short_s": args.short_s, "sim_s": args.sim_s,
+        "closed_loop": {"sources": closed, "window_s": [WINDOW_FROM_S, args.sim_s],
                         "repeats": args.repeats, "loop_hz": LOOP_HZ,
                         "goal_rtf": CLOSED_LOOP_GOAL},
         "lockstep_constant_client": lockstep, "alone": alone, "realtime": realtime,
