@@ -100,10 +100,6 @@ class SitlServer:
         airframe = load_airframe(config.airframe_path)
         fc_loop = resolve_fc_loop(config.fc_loop or p.fc_loop, airframe)
         self.plant = Plant.from_airframe(airframe, fc_loop)
-        # Compiled before any link opens: no client waits on a first-tick compile.
-        log.info("SITL compiling the physics (numba: tens of seconds once, then cached)")
-        self.plant.warm_up()
-        frames.warm_up()
         trim = hover_trim(self.plant, "attitude")
         defaults = {s.name: s.default for s in p.params}
         fill = {p.hover_param: trim.u[3]} if math.isnan(defaults[p.hover_param]) else {}
@@ -175,7 +171,11 @@ class SitlServer:
         return self.transport.address
 
     def start(self) -> None:
-        """Listen (the kernels were compiled when the server was built)."""
+        """Compile the physics and the frame conversions, then listen: no client waits on
+        a first-tick compile."""
+        log.info("SITL compiling the physics (numba: tens of seconds once, then cached)")
+        self.vehicle.plant.warm_up()
+        frames.warm_up()
         self.transport.open()
         for line in self.transport.describe():
             log.info("SITL %s link: %s", self.personality.name, line)
