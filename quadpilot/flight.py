@@ -24,7 +24,6 @@ from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import PROFILES, VehicleProfile
 from quadpilot.link.signing import SigningKey
 from quadpilot.loop import FlightLoop, FlightResult, LoopConfig
-from quadpilot.model.frames import compile_kernels
 from quadpilot.outputs import output_dir
 from quadpilot.preflight import Check, all_passed, run_preflight
 from quadpilot.reference.base import Trajectory, depth_below_start_m
@@ -84,6 +83,7 @@ def fly(
     busy_poll: bool = False,
     on_tick: Callable[[FlightLoop], None] | None = None,
     signing_key: SigningKey | None = None,
+    estimator: str = "full",
 ) -> FlightResult:
     """Connect, preflight, fly ``trajectory`` for ``duration_s`` of its time, land.
 
@@ -95,6 +95,7 @@ def fly(
     ``on_preflight`` receives the checks (e.g. to print their table).  With
     ``log_dir``, DIR/flight.tlog holds every MAVLink packet and DIR/flight.csv
     one row per tick.  With ``signing_key`` the link is MAVLink 2 signed.
+    ``estimator``: the ``Autopilot``'s ("full" or "steady").
     """
     profile = profile_named(vehicle)
     config = config or LoopConfig()
@@ -110,8 +111,7 @@ def fly(
     # may come between our commands and their acknowledgements.
     autopilot = Autopilot(gains, trajectory, limits=limits, initial_offset=initial_offset,
                           takeoff=takeoff, reference_limits=reference_limits,
-                          fusion_delay_s=fusion_delay_s)  # fmt: skip
-    compile_kernels()  # the setpoints' quaternion, the tlog's and decoder's rotations
+                          fusion_delay_s=fusion_delay_s, estimator=estimator)  # fmt: skip
     link = VehicleLink(url, profile, vehicle_id=vehicle_id, vision_id=vision_id, tlog_path=tlog,
                        busy_poll=busy_poll, signing_key=signing_key)  # fmt: skip
     loop = None

@@ -50,10 +50,10 @@ import numpy as np
 from quadpilot.link.commands import command_name
 from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, refusal_kind
 from quadpilot.link.wire import param_id
+from quadpilot.model import frames
 from quadpilot.model import state as S
 from quadpilot.model.airframe import load_airframe
 from quadpilot.model.fc_loop import resolve_fc_loop
-from quadpilot.model.frames import compile_kernels
 from quadpilot.model.plant import Plant
 from quadpilot.model.trim import hover_trim
 from sitl.authority import CommandAuthority, classify
@@ -183,10 +183,11 @@ class SitlServer:
         return self.transport.address
 
     def start(self) -> None:
-        """Compile the physics and the frames (a first SET_ATTITUDE_TARGET's quaternion
-        stalled the real-time clock 0.5 s), then listen: no client waits on a compile."""
+        """Compile the physics and the frame conversions, then listen: no client waits on
+        a first-tick compile."""
+        log.info("SITL compiling the physics (numba: tens of seconds once, then cached)")
         self.vehicle.plant.warm_up()
-        compile_kernels()
+        frames.warm_up()
         self.transport.open()
         for line in self.transport.describe():
             log.info("SITL %s link: %s", self.personality.name, line)

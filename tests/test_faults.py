@@ -64,7 +64,7 @@ def _free_udp_port() -> int:
 # its first moment, and `fly` waits 10 s for its heartbeat.
 _HELD_SITL = ("import sys; from quadpilot.cli import main; import quadpilot.commands.sitl; "
               "from sitl.config import SitlConfig; from sitl.server import SitlServer; "
-              "from quadpilot.model.frames import compile_kernels; compile_kernels(); "
+              "from quadpilot.model import frames; frames.warm_up(); "
               "SitlServer(SitlConfig(connection='udpin:127.0.0.1:0')).vehicle.plant.warm_up(); "
               "sys.stdin.readline(); sys.exit(main(['sitl', *sys.argv[1:]]))")  # fmt: skip
 

@@ -27,6 +27,7 @@ import sys
 
 from quadpilot.commands.common import (
     add_connection_arguments,
+    add_filter_argument,
     add_flight_arguments,
     add_preflight_arguments,
     add_reference_arguments,
@@ -42,6 +43,7 @@ BLAS_THREADS = 1  # scripts/bench_loop.py: one thread is faster for the filter's
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_flight_arguments(p, duration_help="seconds of the trajectory to fly (after the "
                          "take-off)")  # fmt: skip
+    add_filter_argument(p)
     add_connection_arguments(p)
     p.add_argument("--start", choices=("ground", "hover"), default="ground",
                    help="the vehicle rests on the ground: take off first, land by our "
@@ -161,7 +163,7 @@ def run(args) -> int:
         fusion_delay_s=args.vision_latency_ms * 1e-3,
         config=config, vehicle_id=args.vehicle_id, vision_id=args.vision_id,
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
-        busy_poll=args.busy_poll, signing_key=args.signing_key,
+        busy_poll=args.busy_poll, signing_key=args.signing_key, estimator=args.filter,
     )  # fmt: skip
     return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink",
                   from_ground=args.start == "ground")  # fmt: skip

@@ -69,11 +69,15 @@ def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def compile_kernels() -> None:
-    """Compile (or load from numba's cache) the kernels a flight over MAVLink calls, at
-    both ends: a first call costs up to seconds, too long once a vehicle waits for our
-    setpoints (the SITL's setpoint timeout is 0.5 s) or a flight loop for its ATTITUDE."""
+def warm_up() -> None:
+    """Compile (or load from numba's cache) these kernels now, for callers from Python.
+
+    The link converts setpoints and velocities with them and the SITL its
+    telemetry and setpoints: compiled at their first packet, they would stall
+    it for seconds on a fresh install.
+    """
     rotation_ned_frd(0.0, 0.0, 0.0)
+    euler_rates(0.0, 0.0, 0.0, 0.0, 0.0)
     euler_from_quaternion(quaternion_from_euler(0.0, 0.0, 0.0))
 
 
