@@ -1,20 +1,48 @@
 """A design to fly: a gain file checked against its airframe, or one designed now.
 
 ``load_design`` is what every command that flies calls with its flags;
-``design_specs`` lists the designs ``quadpilot gains`` regenerates.  The
-design pipeline (python-control) is imported only when a design is made.
+``gains_file`` turns ``--gains`` into a path (a file, or the name of a design
+shipped with the package in ``SHIPPED_GAINS_DIR``); ``design_specs`` lists the
+designs ``quadpilot gains`` regenerates.  The design pipeline (python-control)
+is imported only when a design is made.
 """
 
 from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
 
 from quadpilot.errors import UserError
 from quadpilot.gainfile import Gains, load_gains
 from quadpilot.model.airframe import Airframe, load_airframe
 
+# The checkout's gains/ (quadpilot/gains links to it), installed as package data.
+SHIPPED_GAINS_DIR = Path(str(resources.files("quadpilot") / "gains"))
+
+
+def shipped_designs() -> list[str]:
+    """Names of the gain files shipped with the package."""
+    return sorted(p.stem for p in SHIPPED_GAINS_DIR.glob("*.json"))
+
+
+def gains_file(text: str | Path) -> Path:
+    """The gain file ``--gains TEXT`` means: a path when TEXT ends in .json or has a
+    directory in it, otherwise the shipped design of that name."""
+    text = str(text)
+    if text.endswith(".json") or "/" in text or "\\" in text:
+        return Path(text)
+    path = SHIPPED_GAINS_DIR / f"{text}.json"
+    if not path.is_file():
+        raise UserError(
+            f"--gains {text}: no shipped design of that name (a file needs a path or "
+            f".json; shipped: {', '.join(shipped_designs())})"
+        )
+    return path
+
 
 def load_design(
     airframe_path: str | None = None,
-    gains_path: str | None = None,
+    gains_path: str | Path | None = None,
     *,
     interface: str = "direct",
     n_integrators: int = 2,
@@ -26,12 +54,13 @@ def load_design(
         from quadpilot.design.pipeline import design_gains
 
         return airframe, design_gains(airframe, interface=interface, n_integrators=n_integrators)
-    gains = load_gains(gains_path, airframe_hash=airframe.content_hash())
+    gains = load_gains(gains_file(gains_path), airframe_hash=airframe.content_hash())
     if gains.interface != interface or gains.n_integrators != n_integrators:
         raise UserError(
             f"gain file {gains_path} is {gains.interface} with {gains.n_integrators} "
             f"integrators, but interface {interface} with {n_integrators} integrators was "
-            "asked for"
+            f"asked for (fly it with --interface {gains.interface} --integrators "
+            f"{gains.n_integrators})"
         )
     return airframe, gains
 

@@ -14,6 +14,11 @@ import sys
 
 from quadpilot.reference.spec import TRAJECTORY_HELP
 
+GAINS_NAME_HELP = (
+    "or the name of a design shipped with the package, such as attitude-2int "
+    "(`quadpilot gains --list` names them)"
+)
+
 
 def positive(text: str) -> float:
     try:
@@ -53,8 +58,9 @@ def add_design_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--interface", choices=("direct", "attitude"), default="direct",
                    help="direct pilot commands (the paper's) or attitude setpoints")  # fmt: skip
     p.add_argument("--airframe", help="airframe TOML file (default: the shipped Hummingbird)")
-    p.add_argument("--gains", metavar="FILE",
-                   help="gain file to fly (default: designed now for the airframe)")  # fmt: skip
+    p.add_argument("--gains", metavar="FILE|NAME",
+                   help=f"gain file to fly, {GAINS_NAME_HELP} (default: designed now for "
+                        "the airframe)")  # fmt: skip
 
 
 def add_flight_arguments(p: argparse.ArgumentParser, duration_help: str) -> None:

@@ -6,9 +6,11 @@ A design whose gain file already carries the digest of everything that makes
 it (quadpilot.design.digest) and whose report is there is left as it is;
 the others are designed, written, and their reports drawn in parallel.
 
-With --check nothing is written: each committed file is compared with what
-the current code produces and any difference beyond the tolerance is named,
-and a design below the margin floors (quadpilot.design.floors) fails.
+With --check nothing is written: each shipped file (or each in --out) is
+compared with what the current code produces and any difference beyond the
+tolerance is named, and a design below the margin floors
+(quadpilot.design.floors) fails.  --list names the shipped designs, which
+``--gains NAME`` flies.
 """
 
 from __future__ import annotations
@@ -44,12 +46,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "attitude designs are made then)")  # fmt: skip
     p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
                    help="controller loop rate in Hz (default: 100)")  # fmt: skip
-    p.add_argument("--out", type=Path, default=DEFAULT_DIR, metavar="DIR",
-                   help="directory for the gain files (default: gains/)")  # fmt: skip
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="directory of the gain files (default: gains/ in the current "
+                        "directory; with --check, the files shipped with the package)")  # fmt: skip
     p.add_argument("--check", action="store_true",
-                   help="compare the files in --out with fresh designs and check the "
-                        "margin floors; exit 1 naming each file that differs (rtol 1e-6) "
-                        "or falls short")  # fmt: skip
+                   help="compare the gain files with fresh designs and check the margin "
+                        "floors; exit 1 naming each file that differs (rtol 1e-6) or "
+                        "falls short")  # fmt: skip
+    p.add_argument("--list", action="store_true",
+                   help="name the designs shipped with the package (for --gains NAME) "
+                        "and where they are, then exit")  # fmt: skip
     p.add_argument("--no-report", action="store_true",
                    help="write only the gain files, not the Markdown/PNG reports")  # fmt: skip
 
@@ -90,10 +96,18 @@ def run(args) -> int:
 
     from quadpilot.design.digest import code_digest, design_digest
     from quadpilot.design.names import DEFAULT_LOOP_RATE_HZ, design_name
+    from quadpilot.designs import SHIPPED_GAINS_DIR, shipped_designs
     from quadpilot.errors import UserError
     from quadpilot.model.airframe import load_airframe
     from quadpilot.model.fc_loop import fc_loop_toml, resolve_fc_loop
 
+    if args.list:
+        print(f"designs shipped in {SHIPPED_GAINS_DIR}:")
+        for name in shipped_designs():
+            print(f"  {name}")
+        return 0
+    if args.out is None:
+        args.out = SHIPPED_GAINS_DIR if args.check else DEFAULT_DIR
     rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
     if not (math.isfinite(rate) and rate > 0):
         raise UserError(f"--loop-rate must be a positive number of Hz, got {args.loop_rate}")

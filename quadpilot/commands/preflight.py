@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import argparse
 
-from quadpilot.commands.common import add_connection_arguments, add_preflight_arguments
+from quadpilot.commands.common import (
+    GAINS_NAME_HELP,
+    add_connection_arguments,
+    add_preflight_arguments,
+)
 
 HELP = "check a vehicle's parameters and streams against a gain file before flying"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_connection_arguments(p, vehicle_default=None)
-    p.add_argument("--gains", metavar="FILE",
-                   help="gain file to check against (default: attitude, 2 integrators, "
-                        "designed now)")  # fmt: skip
+    p.add_argument("--gains", metavar="FILE|NAME",
+                   help=f"gain file to check against, {GAINS_NAME_HELP} (default: "
+                        "attitude, 2 integrators, designed now)")  # fmt: skip
     p.add_argument("--airframe", help="airframe TOML file (default: the shipped Hummingbird)")
     add_preflight_arguments(p, "--window")
 
@@ -28,7 +32,7 @@ def run(args) -> int:
     import dataclasses
 
     from quadpilot.commands.common import print_checks
-    from quadpilot.designs import load_design
+    from quadpilot.designs import gains_file, load_design
     from quadpilot.flight import profile_named
     from quadpilot.gainfile import load_gains
     from quadpilot.link.connection import VehicleLink
@@ -36,7 +40,8 @@ def run(args) -> int:
     from quadpilot.preflight import all_passed, run_preflight
 
     if args.gains:
-        gains = load_gains(args.gains, airframe_hash=load_airframe(args.airframe).content_hash())
+        airframe_hash = load_airframe(args.airframe).content_hash()
+        gains = load_gains(gains_file(args.gains), airframe_hash=airframe_hash)
     else:
         _, gains = load_design(args.airframe, interface="attitude", n_integrators=2)
     any_stack = dataclasses.replace(profile_named(args.vehicle or "sitl"), autopilot=None)
