@@ -423,6 +423,7 @@ def load_gains(path: str | Path, *, airframe_hash: str | None = None, force: boo
         raise GainFileMismatch(
             f"gain file {path}: made for airframe {provenance.airframe_name!r} "
             f"(sha256 {gains.airframe_hash[:12]}…), not the one in use "
-            f"(sha256 {airframe_hash[:12]}…); regenerate with `quadpilot gains` or pass --force"
+            f"(sha256 {airframe_hash[:12]}…); design for it with `quadpilot gains --airframe "
+            "FILE --out DIR`, or leave out --gains to design now"
         )
     return gains

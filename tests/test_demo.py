@@ -62,3 +62,15 @@ def test_report_names_a_bad_log(tmp_path, capsys):
     assert main(["report", str(bad)]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("out", ["{file}", "/proc/quadpilot-test"])
+def test_report_out_that_cannot_be_made_is_one_line(demo, tmp_path, out, capsys):
+    """--out is a file in the way, or a directory that cannot be made: status 2, one line."""
+    _, demo_out = demo
+    in_the_way = tmp_path / "a-file"
+    in_the_way.write_text("x")
+    out = out.format(file=in_the_way)
+    assert main(["report", str(demo_out / "flight.csv"), "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("quadpilot report: error: --out") and "\n" not in err

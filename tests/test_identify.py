@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from quadpilot.cli import main
 from quadpilot.commands import gains as gains_command
 from quadpilot.commands import identify as identify_command
 from quadpilot.design.identify import (
@@ -256,3 +257,12 @@ def test_the_loops_delay_is_not_counted_twice_on_thrust(airframe, tc_s, thrust_d
         assert fc.thrust_filter_hz == 0.0
     else:
         assert 1.0 / (2 * math.pi * fc.thrust_filter_hz) == pytest.approx(filter_tc_s)
+
+
+@pytest.mark.parametrize("out", ["{dir}", "/proc/quadpilot-test/fc.toml"])
+def test_an_out_that_cannot_be_written_is_one_line(spiral_log, tmp_path, out, capsys):
+    """A directory in the way, or a directory that cannot be made: status 2, one line."""
+    out = out.format(dir=tmp_path)
+    assert main(["identify", str(spiral_log / "flight.csv"), "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("quadpilot identify: error: --out") and "\n" not in err

@@ -20,6 +20,9 @@ GAINS_NAME_HELP = (
 )
 
 
+MAX_TAKEOFF_ALT_M = 100.0  # the climb takes ~6 s a metre of simulated or flown time
+
+
 def positive(text: str) -> float:
     try:
         value = float(text)
@@ -28,6 +31,30 @@ def positive(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
     return value
+
+
+def seed(text: str) -> int:
+    """A random seed: numpy takes only integers >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def at_most(limit: float, unit: str, base=None):
+    """``base`` (default ``positive``) and no larger than ``limit``: for a flag whose huge
+    values would make the command run for ever or allocate without end."""
+
+    def parse(text: str) -> float:
+        value = (base or positive)(text)
+        if value > limit:
+            raise argparse.ArgumentTypeError(f"must be at most {limit:g} {unit}, got {text!r}")
+        return value
+
+    return parse
 
 
 def non_negative(text: str) -> float:
@@ -79,7 +106,7 @@ def add_flight_arguments(p: argparse.ArgumentParser, duration_help: str) -> None
 def add_noise_arguments(p: argparse.ArgumentParser, where: str) -> None:
     p.add_argument("--noise", choices=("none", "paper"), default="none",
                    help=f"paper: sensor errors and gusts as white noise, {where}")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="noise seed, >= 0 (default: 0)")
 
 
 def add_settle_argument(p: argparse.ArgumentParser) -> None:
@@ -91,15 +118,19 @@ def add_settle_argument(p: argparse.ArgumentParser) -> None:
                         "steady_samples")  # fmt: skip
 
 
-def degrees(text: str) -> float:
-    """An angle in degrees (finite) as radians."""
+def finite(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number of degrees, got {text!r}")
-    return math.radians(value)
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def degrees(text: str) -> float:
+    """An angle in degrees (finite) as radians."""
+    return math.radians(finite(text))
 
 
 def tilt_degrees(text: str) -> float:
@@ -122,9 +153,11 @@ def add_reference_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-speed", type=positive, metavar="M/S",
                    help="horizontal speed of the shaped reference (default: the design's "
                         "velocity weight, 0.5)")  # fmt: skip
-    p.add_argument("--takeoff-alt", type=positive, default=DEFAULT_TAKEOFF.altitude_m,
-                   metavar="M", help="from the ground: climb this high, then start the "
-                   f"trajectory there (default: {DEFAULT_TAKEOFF.altitude_m:g})")  # fmt: skip
+    p.add_argument("--takeoff-alt", type=at_most(MAX_TAKEOFF_ALT_M, "m"),
+                   default=DEFAULT_TAKEOFF.altitude_m, metavar="M",
+                   help="from the ground: climb this high, then start the trajectory there "
+                   f"(default: {DEFAULT_TAKEOFF.altitude_m:g}; at most "
+                   f"{MAX_TAKEOFF_ALT_M:g})")  # fmt: skip
 
 
 def add_connection_arguments(p: argparse.ArgumentParser, vehicle_default="sitl") -> None:
@@ -149,6 +182,20 @@ def add_preflight_arguments(p: argparse.ArgumentParser, flag: str) -> None:
     p.add_argument(flag, type=non_negative, default=DEFAULT_WINDOW_S, metavar="S",
                    help="seconds of the vehicle's clock to sample the streams; 0 skips "
                         f"them (default: {DEFAULT_WINDOW_S:g})")  # fmt: skip
+
+
+OUR_LOGGERS = ("quadpilot", "sitl")
+
+
+def configure_logging(level: str) -> None:
+    """Our loggers at ``level`` (debug, info, warning); every other library's (numba,
+    matplotlib, asyncio, ...) at WARNING, so ``--log-level debug`` debugs us, not them."""
+    import logging
+
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    logging.getLogger().setLevel(logging.WARNING)
+    for name in OUR_LOGGERS:
+        logging.getLogger(name).setLevel(level.upper())
 
 
 def print_metrics(name: str, metrics, as_json: bool, transitions=()) -> None:

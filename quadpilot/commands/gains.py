@@ -19,6 +19,9 @@ import argparse
 import json
 from pathlib import Path
 
+from quadpilot.commands.common import at_most
+from quadpilot.design.names import DEFAULT_LOOP_RATE_HZ, MAX_LOOP_RATE_HZ
+
 HELP = "regenerate (or --check) the gain files in gains/ from an airframe file"
 DEFAULT_DIR = Path("gains")
 CHECK_RTOL = 1e-6  # relative difference allowed per matrix by --check
@@ -44,8 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "emulated (the airframe's), ardupilot, px4, or an FC-loop file "
                         "such as `quadpilot identify` writes (default: emulated; only the "
                         "attitude designs are made then)")  # fmt: skip
-    p.add_argument("--loop-rate", type=float, default=None, metavar="HZ",
-                   help="controller loop rate in Hz (default: 100)")  # fmt: skip
+    p.add_argument("--loop-rate", type=at_most(MAX_LOOP_RATE_HZ, "Hz"),
+                   default=DEFAULT_LOOP_RATE_HZ, metavar="HZ",
+                   help=f"controller loop rate in Hz (default: {DEFAULT_LOOP_RATE_HZ:g}; at "
+                        f"most {MAX_LOOP_RATE_HZ:g})")  # fmt: skip
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="directory of the gain files (default: gains/ in the current "
                         "directory; with --check, the files shipped with the package)")  # fmt: skip
@@ -92,14 +97,13 @@ def _unchanged(path: Path, digest: str, report: bool) -> bool:
 
 def run(args) -> int:
     import dataclasses
-    import math
 
     from quadpilot.design.digest import code_digest, design_digest
-    from quadpilot.design.names import DEFAULT_LOOP_RATE_HZ, design_name
+    from quadpilot.design.names import design_name
     from quadpilot.designs import SHIPPED_GAINS_DIR, shipped_designs
-    from quadpilot.errors import UserError
     from quadpilot.model.airframe import load_airframe
     from quadpilot.model.fc_loop import fc_loop_toml, resolve_fc_loop
+    from quadpilot.outputs import output_dir
 
     if args.list:
         print(f"designs shipped in {SHIPPED_GAINS_DIR}:")
@@ -108,14 +112,12 @@ def run(args) -> int:
         return 0
     if args.out is None:
         args.out = SHIPPED_GAINS_DIR if args.check else DEFAULT_DIR
-    rate = DEFAULT_LOOP_RATE_HZ if args.loop_rate is None else args.loop_rate
-    if not (math.isfinite(rate) and rate > 0):
-        raise UserError(f"--loop-rate must be a positive number of Hz, got {args.loop_rate}")
+    rate = args.loop_rate
     airframe = load_airframe(args.airframe)
     fc_loop = resolve_fc_loop(args.fc_loop, airframe)
     fc_text = fc_loop_toml(fc_loop)
     if not args.check:
-        args.out.mkdir(parents=True, exist_ok=True)
+        output_dir(args.out, "--out")
     code = code_digest()
     failures = 0
     written = []

@@ -57,10 +57,14 @@ def _number(v: float) -> str:
 
 def run(args) -> int:
     from quadpilot.design.identify import axis_data, fc_loop_from_fits, identify, kept_defaults
+    from quadpilot.errors import UserError
     from quadpilot.model.airframe import load_airframe
     from quadpilot.model.fc_loop import fc_loop_toml
+    from quadpilot.outputs import output_dir
 
     airframe = load_airframe(args.airframe)
+    out = Path(args.out or Path(args.log).with_name("fc-loop.toml"))
+    output_dir(out.parent, "--out")  # refused before the fit, not after it
     if str(args.log).endswith(".tlog"):
         from quadpilot.link.tlog import read_tlog
 
@@ -70,14 +74,16 @@ def run(args) -> int:
     fits = identify(axis_data(t_s, setpoints, meas), airframe)
     fc = fc_loop_from_fits(fits, airframe, args.name)
     poor = kept_defaults(fits)
-    out = args.out or Path(args.log).with_name("fc-loop.toml")
     summary = [f"{f.axis}: VAF {100 * f.vaf:.1f} %, " + ", ".join(
         f"{n} {_number(v)} ± {_number(s)}" for n, v, s in zip(f.names, f.values, f.std))
         for f in fits.values()]  # fmt: skip
     comment = f"quadpilot identify {args.log} ({len(t_s)} ticks)\n" + "\n".join(summary)
     if poor:
         comment += f"\nkept the airframe's emulated default for: {', '.join(poor)}"
-    out.write_text(fc_loop_toml(fc, comment=comment))
+    try:
+        out.write_text(fc_loop_toml(fc, comment=comment))
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot write: {exc.strerror}") from None
     if args.json:
         doc = {f.axis: {"vaf": f.vaf, **{n: {"value": v, "std": s if math.isfinite(s) else None}
                                          for n, v, s in zip(f.names, f.values, f.std)}}

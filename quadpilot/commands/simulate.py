@@ -18,6 +18,7 @@ from quadpilot.commands.common import (
     add_flight_arguments,
     add_noise_arguments,
     add_reference_arguments,
+    at_most,
     degrees,
     non_negative,
     positive,
@@ -35,9 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "Z = 0 and take off first (default: hover)")  # fmt: skip
     p.add_argument("--start-yaw", type=degrees, default=0.0, metavar="DEG",
                    help="the vehicle's heading at the start, from north (default: 0)")  # fmt: skip
-    p.add_argument("--vision-latency-ms", type=non_negative, default=0.0, metavar="MS",
+    p.add_argument("--vision-latency-ms", type=at_most(1000.0, "ms", non_negative),
+                   default=0.0, metavar="MS",
                    help="vision position and velocity arrive this late, stamped with their "
-                        "capture time (default: 0)")  # fmt: skip
+                        "capture time (default: 0; at most 1000, as the SITL's "
+                        "VIS_LATENCY_MS)")  # fmt: skip
     p.add_argument("--no-latency-compensation", action="store_true",
                    help="fuse vision on arrival instead of at its capture time")  # fmt: skip
     p.add_argument("--mass-scale", type=positive, default=1.0, metavar="S",

@@ -19,6 +19,7 @@ import argparse
 import math
 
 from quadpilot.cli import UserError
+from quadpilot.commands.common import configure_logging, finite, seed
 
 HELP = "run the simulated MAVLink vehicle (real time or lockstep)"
 
@@ -94,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a(
         "--start-yaw-deg",
-        type=float,
+        type=finite,
         default=0.0,
         help="start heading, degrees from north (default: %(default)s)",
     )
@@ -107,9 +108,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a(
         "--seed",
-        type=int,
+        type=seed,
         default=0,
-        help="seed for noise, gusts and vision drops (default: %(default)s)",
+        help="seed for noise, gusts and vision drops, >= 0 (default: %(default)s)",
     )
     a(
         "--noise",
@@ -201,7 +202,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--log-level",
         choices=("debug", "info", "warning"),
         default="info",
-        help="log verbosity (default: %(default)s)",
+        help="verbosity of the SITL's own log lines (sitl.*, quadpilot.*); other "
+        "libraries' stay at warning (default: %(default)s)",
     )
 
 
@@ -264,13 +266,11 @@ def build_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
-
     from quadpilot.model.airframe import AirframeError
     from sitl.params import ParamError
     from sitl.server import SitlServer
 
-    logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
+    configure_logging(args.log_level)
     config = build_config(args)
     try:
         server = SitlServer(config)

@@ -9,6 +9,9 @@ tuning other than the default.
 from __future__ import annotations
 
 DEFAULT_LOOP_RATE_HZ = 100.0
+# Faster than a flight controller takes setpoints over MAVLink; the delayed design
+# model grows by one input per period of the FC's latency, so 1e9 Hz cannot be made.
+MAX_LOOP_RATE_HZ = 1000.0
 
 # Design models: "reduced" is the paper's 11 states (12 with ψ), the rotor speeds
 # residualized; "rotors" keeps the four rotor speeds and their 5 ms lag (15 / 16
