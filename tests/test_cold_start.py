@@ -61,7 +61,7 @@ def test_fly_flies_from_an_empty_numba_cache_against_a_realtime_sitl(busy_core, 
     sitl_log = open(tmp_path / "sitl.log", "w")  # noqa: SIM115 — closed in the finally
     sitl = subprocess.Popen(
         [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--clock", "realtime",
-         "--start", "hover", "--start-ned", "0,0,-3", "--ready-file", str(ready)],
+         "--ready-file", str(ready)],  # on the ground: fly takes off
         stdout=sitl_log, stderr=subprocess.STDOUT, env=_cold_env(sitl_cache), cwd=REPO,
     )  # fmt: skip
     try:
