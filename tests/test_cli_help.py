@@ -17,6 +17,7 @@ import logging
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -26,6 +27,8 @@ from quadpilot.model.airframe import default_airframe_path
 AIRFRAME = str(default_airframe_path())
 NOWHERE = "/nonexistent/quadpilot-test"
 UNWRITABLE_DIR = "/proc/quadpilot-test"  # not even root may make a directory in /proc
+# A key for tests only (64 hex digits, known to everyone): never give it to a vehicle.
+SIGNING_KEY = str(Path(__file__).resolve().parent / "data" / "test-signing.key")
 OPTION_LINE = re.compile(r"^  (?:-\w, )?(--[a-z][\w-]*)(?: (\S+))?")
 
 # The required arguments each command needs before any option.
@@ -80,7 +83,8 @@ PLAUSIBLE = {
     "--land-delay-s": "2", "--lockstep-wait-s": "0.01", "--param": "SP_TIMEOUT_S=1",
     "--personality": "px4", "--sysid": "2", "--log-level": "warning", "--name": "mine",
     "--scheduler": "tcp://127.0.0.1:8786", "--workers": "1", "--format": "csv",
-    "--batch-size": "2",
+    "--batch-size": "2", "--filter": "steady", "--liftoff-delay": "1", "--allow-sysid": "42",
+    "--signing-key": SIGNING_KEY,
     ("gains", "--interface"): "attitude", ("gains", "--integrators"): "0",
     ("sitl", "--duration"): "0.2", ("sitl", "--connect"): "udpin:127.0.0.1:0",
     ("sitl", "--rate"): "VISION_POSITION_ESTIMATE=50", ("sitl", "--start-ned"): "1,2,0",
@@ -103,7 +107,8 @@ BAD = {
     "--start-ned": "1,2", "--start-yaw-deg": "nan", "--rate": "ATTITUDE=fast",
     "--vision-drop-pct": "200", "--setpoint-timeout-s": "nan", "--land-delay-s": "-1",
     "--lockstep-wait-s": "nan", "--param": "NO_SUCH_PARAM=1", "--sysid": "256",
-    "--workers": "0", "--batch-size": "-3", "--integrators": "3",
+    "--workers": "0", "--batch-size": "-3", "--integrators": "3", "--liftoff-delay": "-1",
+    "--allow-sysid": "0", "--signing-key": NOWHERE,
     ("demo", "--duration"): "0",
 }  # fmt: skip
 # Options whose bad value cannot be refused before a real log or spec is read.

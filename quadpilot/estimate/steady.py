@@ -76,7 +76,7 @@ class SteadyStateEstimator(StateEstimator):
         names = tuple(values) if len(values) < len(self._names) else self._names
         if names is not self._names:
             self.partial += 1
-        H, D, trim_y, _ = self._rows(names)
+        H, D, trim_y = self._rows(names)[:3]
         z = np.fromiter((values[n] for n in names), float, len(names))
         y_pred = H @ self.kf.x + trim_y + D @ self._u_held
         if "psi" in values:  # heading innovation taken on the circle
