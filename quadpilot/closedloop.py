@@ -232,7 +232,7 @@ def simulate_closed_loop(
             arrived += in_flight.popleft()
         decision = autopilot.step(t, arrived)
         if decision.state == FlightState.STARTING:  # vision still on its way
-            x = plant.advance(gains.interface, x, gains.trim_u, dt, physics_dt_s)
+            x = fc.advance(x, gains.interface, gains.trim_u, dt, physics_dt_s)
             continue
         if decision.state != FlightState.TRACKING:
             break
