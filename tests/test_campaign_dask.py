@@ -2,7 +2,9 @@
 separately started `dask scheduler` with `dask worker` processes on 127.0.0.1.
 
 Each case must equal the same case flown alone by `quadpilot simulate`, run from
-the command the summary prints for it; metrics are compared exactly.
+the command the summary prints for it; metrics are compared exactly.  The draws
+cover every factor beyond the airframe and noise: vision latency with and
+without compensation, each FC loop, start heading, and a ground start.
 """
 
 import json
@@ -19,7 +21,13 @@ import pytest
 
 from quadpilot.campaign.cases import simulate_command
 from quadpilot.campaign.designs import resolve_designs
-from quadpilot.campaign.spec import FACTORS, PER_INPUT_METRICS, SCALAR_METRICS, load_spec
+from quadpilot.campaign.spec import (
+    FACTORS,
+    NO_FC_LOOP,
+    PER_INPUT_METRICS,
+    SCALAR_METRICS,
+    load_spec,
+)
 from quadpilot.campaign.summary import passes, severity
 from quadpilot.cli import main
 from quadpilot.model.airframe import load_airframe
@@ -31,7 +39,7 @@ SPEC = """
 name = "small"
 settle_s = 1.5
 draws = 5
-seed = 11
+seed = 12
 
 [designs.ours]
 gains = "{gains}"
@@ -43,6 +51,11 @@ mass_scale = [0.85, 1.15]
 inertia_scale = {{ uniform = [0.8, 1.2] }}
 noise = {{ choice = ["none", "paper"] }}
 seed = {{ integers = [0, 99] }}
+vision_latency_ms = {{ choice = [0.0, 40.0] }}
+latency_compensation = {{ choice = [true, false] }}
+fc_loop = {{ choice = ["emulated", "ardupilot", "px4"] }}
+start_heading_deg = {{ uniform = [-180.0, 180.0] }}
+start = {{ choice = ["hover", "ground"] }}
 duration_s = {duration}
 
 [thresholds]
@@ -87,11 +100,23 @@ def test_local_cluster_table_has_every_case_once(local_run):
     spec = load_spec(spec_path)
     rows = table(out)
     assert len(rows) == N_CASES == len({r["key"] for r in rows})
-    assert all(r["error"] is None for r in rows)
+    # 40 ms of uncompensated latency loses the vehicle from a ground start; the rest fly.
+    lost = [r for r in rows if r["error"] is not None]
+    assert lost and all(r["steady_rms_error_m"] is None for r in lost)
+    assert all(r["vision_latency_ms"] > 0 and not r["latency_compensation"] for r in lost)
     assert {(r["design"], r["mass_scale"]) for r in rows} == {
         (d, m) for d in ("ours", "attitude") for m in (0.85, 1.15)
     }
     assert {r["noise"] for r in rows} == {"none", "paper"}
+    attitude = [r for r in rows if r["design"] == "attitude"]
+    assert {r["fc_loop"] for r in attitude} == {"emulated", "ardupilot", "px4"}
+    assert {r["fc_loop"] for r in rows if r["design"] == "ours"} == {NO_FC_LOOP}
+    late = {r["latency_compensation"] for r in rows if r["vision_latency_ms"] > 0}
+    assert late == {True, False}
+    assert {r["start"] for r in rows} == {"hover", "ground"}
+    assert len({r["start_heading_deg"] for r in rows}) == 5 and all(
+        -180 <= r["start_heading_deg"] <= 180 for r in rows
+    )
     workers = json.loads((out / "workers.json").read_text())
     assert len(workers) == 2 and sum(w["cases"] for w in workers.values()) == N_CASES
     for w in workers.values():  # every kernel was ready before the first case
@@ -123,10 +148,19 @@ def test_each_case_equals_quadpilot_simulate_alone(local_run, capsys):
         argv = shlex.split(simulate_command(factors, designs[row["design"]], spec))
         assert argv[:2] == ["quadpilot", "simulate"]
         capsys.readouterr()
-        assert main(argv[1:]) == 0
-        alone = json.loads(capsys.readouterr().out)
-        assert alone == metrics_of(row), argv
-    # And one in a process of its own, exactly as the summary prints it.
+        code = main(argv[1:])
+        alone = capsys.readouterr()
+        if row["error"] is None:
+            assert code == 0 and json.loads(alone.out) == metrics_of(row), argv
+        else:  # simulate prints the metrics up to the loss, and the campaign's reason
+            assert code == 1 and row["error"] in alone.err, argv
+    # And one in a process of its own, exactly as the summary prints it: on PX4's loop,
+    # from the ground, at a heading.
+    row = next(r for r in table(out) if r["error"] is None and r["fc_loop"] == "px4"
+               and r["start"] == "ground")  # fmt: skip
+    factors = {n: row[n] for n in FACTORS}
+    argv = shlex.split(simulate_command(factors, designs[row["design"]], spec))
+    assert {"--fc-loop", "--start", "--start-yaw"} <= set(argv)
     done = subprocess.run([sys.executable, "-m", "quadpilot", *argv[1:]],
                           capture_output=True, text=True, timeout=CAMPAIGN_TIMEOUT_S)  # fmt: skip
     assert done.returncode == 0, done.stderr

@@ -12,11 +12,13 @@ from quadpilot.campaign.cases import generate_cases, simulate_argv
 from quadpilot.campaign.designs import resolve_designs
 from quadpilot.campaign.results import ResultStore, table_schema
 from quadpilot.campaign.runner import flight_arguments, run_case
-from quadpilot.campaign.spec import FACTORS, NOT_YET, SpecError, load_spec
+from quadpilot.campaign.spec import FACTORS, NO_FC_LOOP, SpecError, load_spec
 from quadpilot.campaign.summary import passes, severity
 from quadpilot.cli import build_parser
 from quadpilot.closedloop import NoiseSettings
 from quadpilot.model.airframe import load_airframe
+from quadpilot.model.fc_loop import px4
+from quadpilot.reference.plan import Takeoff
 
 GAINS = Path(__file__).resolve().parents[1] / "gains"
 SPEC = f"""
@@ -77,6 +79,12 @@ def airframe():
         (("[thresholds]", "[summary]\nmap = ['mass_scale', 'duration_s']\n[thresholds]"),
          "duration_s"),
         (("[campaign]", "[campaigns]\n[campaign]"), "campaigns"),
+        (("gust_scale = 2.0", "fc_loop = ['px4', 'betaflight']"), "'betaflight'"),
+        (("gust_scale = 2.0", "fc_loop = 'fc.toml'"), "not a campaign factor"),
+        (("gust_scale = 2.0", "start = { choice = ['hover', 'air'] }"), "'air'"),
+        (("gust_scale = 2.0", "latency_compensation = 'no'"), "latency_compensation"),
+        (("gust_scale = 2.0", "vision_latency_ms = [0, -20]"), "vision_latency_ms"),
+        (("gust_scale = 2.0", "start_heading_deg = nan"), "start_heading_deg"),
     ],
 )  # fmt: skip
 def test_bad_spec_is_one_line_naming_the_key(tmp_path, edit, culprit):
@@ -86,12 +94,6 @@ def test_bad_spec_is_one_line_naming_the_key(tmp_path, edit, culprit):
         load_spec(write(tmp_path, SPEC.replace(old, new, 1)))
     message = str(info.value)
     assert culprit in message and "\n" not in message and str(tmp_path) in message
-
-
-@pytest.mark.parametrize("factor", sorted(NOT_YET))
-def test_factors_the_closed_loop_lacks_are_not_supported_yet(tmp_path, factor):
-    with pytest.raises(SpecError, match=f"{factor}: not supported yet"):
-        load_spec(write(tmp_path, SPEC.replace("[factors]", f"[factors]\n{factor} = [1, 2]")))
 
 
 def test_cases_are_designs_times_grid_times_draws_with_shared_draws(spec, airframe):
@@ -152,16 +154,64 @@ def test_flight_arguments_scale_gusts_and_the_airframe(spec, airframe):
     assert flight_arguments({**factors, "noise": "none"}, design.gains, airframe)["noise"] is None
 
 
-def test_every_factor_flag_is_a_simulate_option():
-    parser = build_parser()
-    missing = set()
-    for factor in FACTORS.values():
-        value = repr(factor.default) if isinstance(factor.default, float) else str(factor.default)
-        try:
-            parser.parse_args(["simulate", factor.simulate_flag, value])
-        except SystemExit:
-            missing.add(factor.simulate_flag)
-    assert missing == set()
+# A value other than each factor's default, and the simulate option value it parses to.
+OTHER_VALUES = {
+    "mass_scale": (1.25, 1.25), "inertia_scale": (0.75, 0.75), "noise": ("paper", "paper"),
+    "seed": (7, 7), "gust_scale": (0.5, 0.5), "vision_latency_ms": (40.0, 40.0),
+    "latency_compensation": (False, True), "fc_loop": ("px4", "px4"),
+    "start_heading_deg": (135.0, math.radians(135.0)), "start": ("ground", "ground"),
+    "takeoff_alt_m": (2.0, 2.0), "trajectory": ("hold", "hold"), "duration_s": (5.0, 5.0),
+}  # fmt: skip
+SIMULATE_DESTS = {"--no-latency-compensation": "no_latency_compensation",
+                  "--start-yaw": "start_yaw", "--duration": "duration"}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(FACTORS))
+def test_every_factor_becomes_the_simulate_option_that_sets_it(name):
+    factor = FACTORS[name]
+    value, parsed = OTHER_VALUES[name]
+    assert factor.parse(value) == value != factor.default
+    assert factor.simulate_args(factor.default) == []
+    args = build_parser().parse_args(["simulate", *factor.simulate_args(value)])
+    default = build_parser().parse_args(["simulate"])
+    dest = SIMULATE_DESTS.get(factor.simulate_flag, factor.simulate_flag[2:].replace("-", "_"))
+    assert getattr(args, dest) == parsed != getattr(default, dest)
+
+
+def test_flight_arguments_of_heading_latency_fc_loop_and_ground_start(spec, airframe):
+    text = SPEC.replace(f'gains = "{GAINS / "direct-2int-paper.json"}"', 'interface = "attitude"')
+    design = resolve_designs(load_spec(write(spec.path.parent, text)), airframe, spec.path.parent)[
+        1
+    ]
+    factors = {**{n: f.default for n, f in FACTORS.items()},
+               **{n: v for n, (v, _) in OTHER_VALUES.items()}}  # fmt: skip
+    args = flight_arguments(factors, design.gains, airframe)
+    assert args["start_yaw_rad"] == math.radians(135.0) and args["start"] == "ground"
+    assert args["vision_latency_s"] == 0.04 and args["latency_compensation"] is False
+    assert args["fc_loop"] == px4() and args["takeoff"] == Takeoff(altitude_m=2.0)
+    defaults = flight_arguments({n: f.default for n, f in FACTORS.items()}, design.gains, airframe)
+    assert defaults["fc_loop"].name == "emulated" and defaults["start_yaw_rad"] == 0.0
+    assert defaults["vision_latency_s"] == 0.0 and defaults["takeoff"] == Takeoff()
+    assert flight_arguments({**factors, "fc_loop": NO_FC_LOOP}, design.gains, airframe)[
+        "fc_loop"] is None  # fmt: skip
+
+
+def test_a_direct_design_flies_each_fc_loop_level_once(tmp_path, airframe):
+    text = SPEC.replace(f'gains = "{GAINS / "direct-2int-paper.json"}"', 'interface = "attitude"')
+    text = text.replace("gust_scale = 2.0", "fc_loop = ['emulated', 'ardupilot', 'px4']")
+    spec = load_spec(write(tmp_path, text))
+    designs = resolve_designs(spec, airframe, tmp_path / "designs")
+    cases = generate_cases(spec, designs, "af")
+    ours = [c for c in cases if c.design == "ours"]
+    attitude = [c for c in cases if c.design == "paper"]
+    assert len(ours) == 2 * 2 * 3 and {c.factors["fc_loop"] for c in ours} == {NO_FC_LOOP}
+    assert len(attitude) == 3 * 2 * 2 * 3 == len({c.key for c in attitude})
+    assert {c.factors["fc_loop"] for c in attitude} == {"emulated", "ardupilot", "px4"}
+    argv = simulate_argv(ours[0].factors, designs[0], spec)
+    assert "--fc-loop" not in argv
+    px4_case = next(c for c in attitude if c.factors["fc_loop"] == "px4")
+    argv = simulate_argv(px4_case.factors, designs[1], spec)
+    assert argv[argv.index("--fc-loop") + 1] == "px4"
 
 
 def test_simulate_argv_parses_back_to_the_same_numbers(spec, airframe):
@@ -225,3 +275,12 @@ def test_a_missing_or_foreign_gain_file_names_the_design(tmp_path, airframe):
     spec = load_spec(write(tmp_path, SPEC))
     with pytest.raises(SpecError, match=r"\[designs.ours\]: .*airframe"):
         resolve_designs(spec, airframe.scaled(mass=1.5), tmp_path)
+
+
+def test_simulate_names_a_fc_loop_a_direct_design_cannot_fly(capsys):
+    from quadpilot.cli import main
+
+    argv = ["simulate", "--gains", str(GAINS / "direct-2int.json"), "--fc-loop", "px4"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--fc-loop" in err and "direct" in err and "\n" not in err

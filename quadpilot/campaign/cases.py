@@ -20,7 +20,7 @@ import numpy as np
 import quadpilot
 
 from .designs import Design
-from .spec import FACTORS, CampaignSpec, RandomFactor
+from .spec import FACTORS, NO_FC_LOOP, CampaignSpec, RandomFactor
 
 KEY_HEX_DIGITS = 16  # 64 bits: no collision in any campaign that fits a cluster
 
@@ -34,18 +34,21 @@ class Case:
 
 
 def generate_cases(spec: CampaignSpec, designs: list[Design], airframe_sha256: str) -> list[Case]:
-    """Every case of ``spec``, in a fixed order: design, then grid point, then draw."""
+    """Every case of ``spec``, in a fixed order: design, then grid point, then draw;
+    a direct design's cases that differ only in the FC loop it does not fly, once."""
     draws = _draws(spec)
     grid_names = list(spec.grid)
-    cases = []
+    cases: dict[str, Case] = {}
     for design in designs:
         for levels in itertools.product(*spec.grid.values()):
             for drawn in draws:
                 values = {**spec.fixed, **dict(zip(grid_names, levels)), **drawn}
+                if design.gains.interface == "direct":
+                    values["fc_loop"] = NO_FC_LOOP
                 factors = {name: values[name] for name in FACTORS}
                 key = case_key(design, factors, spec, airframe_sha256)
-                cases.append(Case(design.name, design.gains_sha256, factors, key))
-    return cases
+                cases.setdefault(key, Case(design.name, design.gains_sha256, factors, key))
+    return list(cases.values())
 
 
 def _draws(spec: CampaignSpec) -> list[dict[str, object]]:
@@ -89,20 +92,14 @@ def simulate_argv(factors: dict, design: Design, spec: CampaignSpec) -> list[str
     if spec.airframe_path is not None:
         argv += ["--airframe", shown_path(spec.airframe_path)]
     for name, factor in FACTORS.items():  # campaign defaults are simulate's defaults
-        if factors[name] != factor.default:
-            argv += [factor.simulate_flag, _shown_value(factors[name])]
+        argv += factor.simulate_args(factors[name])
     if spec.settle_s is not None:
-        argv += ["--settle", _shown_value(spec.settle_s)]
+        argv += ["--settle", repr(spec.settle_s)]
     return argv + ["--json"]
 
 
 def simulate_command(factors: dict, design: Design, spec: CampaignSpec) -> str:
     return shlex.join(["quadpilot", *simulate_argv(factors, design, spec)])
-
-
-def _shown_value(value) -> str:
-    """repr for floats: the shortest text that parses back to the same double."""
-    return repr(value) if isinstance(value, float) else str(value)
 
 
 def shown_path(path) -> str:

@@ -28,7 +28,7 @@ FORMATS = ("parquet", "csv")
 INPUT_COUNT = 4  # max_input has one value per input; both interfaces have four
 ID_COLUMNS = ("key", "design", "gains_sha256")
 ERROR_COLUMN = "error"  # why a flight gave no metrics (the supervisor ended it); null otherwise
-_ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string()}
+_ARROW = {float: pa.float64(), int: pa.int64(), str: pa.string(), bool: pa.bool_()}
 
 
 def metric_columns(metrics: tuple[str, ...]) -> list[str]:

@@ -19,6 +19,8 @@
     seed = { integers = [0, 999] }          # a table: one random draw per draw index
     inertia_scale = { uniform = [0.8, 1.2] }
     trajectory = "spiral"                   # a value: fixed
+    fc_loop = ["emulated", "ardupilot", "px4"]          # see `quadpilot campaign --help`
+    vision_latency_ms = { choice = [0.0, 50.0] }        # for every factor
 
     [thresholds]               # a case passes when every metric is at or below its limit
     steady_rms_error_m = 0.02
@@ -31,8 +33,10 @@
 
 Cases are designs × the grid's product × the draws; draw i has the same
 random values for every design and grid point, so designs are compared on
-the same flights.  Paths are relative to the spec file; a ``file:``
-trajectory is read where the flight runs, relative to its working directory.
+the same flights.  A direct design flies no FC attitude loop: its cases
+have ``fc_loop = "none"`` and are flown once whatever the fc_loop levels.
+Paths are relative to the spec file; a ``file:`` trajectory is read where
+the flight runs, relative to its working directory.
 Every mistake is a one-line ``SpecError`` naming the file and the key.
 """
 
@@ -45,6 +49,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from quadpilot.metrics import TrackingMetrics
+from quadpilot.model.fc_loop import BUILTINS as FC_BUILTINS
 from quadpilot.reference.base import TrajectoryError
 from quadpilot.reference.spec import parse_trajectory
 
@@ -97,6 +102,33 @@ def _trajectory(value) -> str:
     return value
 
 
+def _heading_deg(value) -> float:
+    return _number(value)
+
+
+def _switch(value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{value!r} must be true or false")
+    return value
+
+
+def _start(value) -> str:
+    from quadpilot.closedloop import STARTS  # the flight's own list; imported when used
+
+    if value not in STARTS:
+        raise ValueError(f"{value!r} must be one of {', '.join(map(repr, STARTS))}")
+    return value
+
+
+def _fc_loop(value) -> str:
+    if value not in FC_BUILTINS:
+        raise ValueError(
+            f"{value!r} must be a built-in FC loop ({', '.join(FC_BUILTINS)}); "
+            "an FC-loop file is not a campaign factor"
+        )
+    return value
+
+
 @dataclasses.dataclass(frozen=True)
 class Factor:
     """One campaign factor: its default, its check, the simulate option that sets it."""
@@ -106,6 +138,16 @@ class Factor:
     simulate_flag: str  # `quadpilot simulate` option reproducing it
     help: str
 
+    def simulate_args(self, value) -> list[str]:
+        """The option reproducing ``value``: none at the default (simulate's default too);
+        a switch factor (true by default) is the bare flag when false; a float is its
+        repr, the shortest text that parses back to the same double."""
+        if value == self.default or value == NO_FC_LOOP:
+            return []
+        if isinstance(self.default, bool):
+            return [self.simulate_flag]
+        return [self.simulate_flag, repr(value) if isinstance(value, float) else str(value)]
+
 
 # The factor table: a new factor is one line here plus one in runner.flight_arguments.
 FACTORS: dict[str, Factor] = {
@@ -114,16 +156,22 @@ FACTORS: dict[str, Factor] = {
     "noise": Factor("none", _noise, "--noise", "'none' or 'paper' (sensor noise and gusts)"),
     "seed": Factor(0, _seed, "--seed", "noise seed"),
     "gust_scale": Factor(1.0, _non_negative, "--gust-scale", "multiplies the paper's gust std"),
-    "trajectory": Factor("spiral", _trajectory, "--trajectory", "a --trajectory spec"),
+    "vision_latency_ms": Factor(0.0, _non_negative, "--vision-latency-ms",
+                                "vision arrives this late, stamped with its capture time"),
+    "latency_compensation": Factor(True, _switch, "--no-latency-compensation",
+                                   "fuse late vision at its capture time (false: on arrival)"),
+    "fc_loop": Factor("emulated", _fc_loop, "--fc-loop",
+                      "the FC's attitude loop flying an attitude design: "
+                      f"{', '.join(FC_BUILTINS)}"),
+    "start_heading_deg": Factor(0.0, _heading_deg, "--start-yaw", "heading at the start, deg"),
+    "start": Factor("hover", _start, "--start", "'hover' at the start point or 'ground'"),
+    "takeoff_alt_m": Factor(1.0, _positive, "--takeoff-alt", "from the ground: climb this high"),
+    "trajectory": Factor("spiral", _trajectory, "--trajectory",
+                         "a --trajectory spec (a heading reference too: spiral:yaw=path)"),
     "duration_s": Factor(30.0, _positive, "--duration", "flight length, s"),
-}
-# Factors the closed loop cannot vary yet: an error, never silently ignored.
-NOT_YET = {
-    "vision_latency_s": "vision latency",
-    "fc_loop": "the flight controller's attitude loop",
-    "start_heading_deg": "the start heading",
-    "yaw_reference": "a yaw reference",
-}
+}  # fmt: skip
+# The fc_loop of a direct design's cases: it flies the rotors, no FC attitude loop.
+NO_FC_LOOP = "none"
 RANDOM_KINDS = ("uniform", "integers", "choice")
 METRICS = tuple(f.name for f in dataclasses.fields(TrackingMetrics))
 # Metrics with one value per input channel (tables give them a column each).
@@ -283,8 +331,6 @@ def _factors(r: _Reader, table: dict):
     random: dict[str, RandomFactor] = {}
     for name, value in table.items():
         where = f"[factors] {name}"
-        if name in NOT_YET:
-            r.fail(where, f"not supported yet: the closed loop cannot vary {NOT_YET[name]}")
         if name not in FACTORS:
             r.fail(where, f"unknown factor (expected one of {', '.join(FACTORS)})")
         parse = FACTORS[name].parse

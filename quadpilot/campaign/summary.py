@@ -217,6 +217,7 @@ def _cells(spec: CampaignSpec, name: str, values: list) -> tuple[np.ndarray, lis
         index = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, MAP_BINS - 1)
         labels = [f"{a:.3g}–{b:.3g}" for a, b in zip(edges[:-1], edges[1:])]
         return index, labels
+    levels += sorted(set(values) - set(levels), key=str)  # a direct design's fc_loop "none"
     return np.array([levels.index(v) for v in values]), [_cell(v) for v in levels]
 
 

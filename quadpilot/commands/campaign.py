@@ -37,8 +37,10 @@ def _positive_int(text: str) -> int:
 
 def _factor_help() -> str:
     lines = ["factors (default):"]
-    lines += [f"  {n:<14} {f.help} ({f.default!r})" for n, f in campaign_spec.FACTORS.items()]
-    return "\n".join(lines) + f"\nnot supported yet: {', '.join(campaign_spec.NOT_YET)}\n"
+    lines += [
+        f"  {n:<20} {f.help} ({json.dumps(f.default)})" for n, f in campaign_spec.FACTORS.items()
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -40,6 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "capture time (default: 0)")  # fmt: skip
     p.add_argument("--no-latency-compensation", action="store_true",
                    help="fuse vision on arrival instead of at its capture time")  # fmt: skip
+    p.add_argument("--fc-loop", metavar="NAME|FILE",
+                   help="attitude interface: the flight controller's loop that flies the "
+                        "setpoints: emulated (the airframe's), ardupilot, px4, or an FC-loop "
+                        "file (default: emulated)")  # fmt: skip
     p.add_argument("--mass-scale", type=positive, default=1.0, metavar="S",
                    help="fly a vehicle with S times the design mass (default: 1)")  # fmt: skip
     p.add_argument("--inertia-scale", type=positive, default=1.0, metavar="S",
@@ -52,6 +56,9 @@ def run(args) -> int:
     from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
     from quadpilot.commands.common import print_metrics
     from quadpilot.designs import load_design
+    from quadpilot.errors import UserError
+    from quadpilot.metrics import MetricsError
+    from quadpilot.model.fc_loop import resolve_fc_loop
     from quadpilot.reference.plan import Takeoff
     from quadpilot.reference.shaping import limits_for
     from quadpilot.reference.spec import parse_trajectory
@@ -61,6 +68,9 @@ def run(args) -> int:
     )
     parse_trajectory(args.trajectory)  # a bad spec fails here, before the flight
     vehicle = airframe.scaled(mass=args.mass_scale, inertia=args.inertia_scale)
+    if args.fc_loop is not None and gains.interface != "attitude":
+        raise UserError("--fc-loop: the direct interface commands the rotors, no FC loop flies it")
+    fc_loop = None if args.fc_loop is None else resolve_fc_loop(args.fc_loop, vehicle)
     noise = None
     if args.noise == "paper":
         noise = NoiseSettings.paper(gains, args.seed, args.gust_scale)
@@ -71,10 +81,14 @@ def run(args) -> int:
         reference_limits=limits_for(gains, tilt_limit_rad=args.tilt_limit,
                                     horizontal_speed_m_s=args.max_speed),
         vision_latency_s=args.vision_latency_ms * 1e-3,
-        latency_compensation=not args.no_latency_compensation,
+        latency_compensation=not args.no_latency_compensation, fc_loop=fc_loop,
     )  # fmt: skip
     name = f"{args.interface} {args.integrators}-int"
-    print_metrics(name, record.metrics(settle_s=args.settle), args.json)
+    try:
+        print_metrics(name, record.metrics(settle_s=args.settle), args.json)
+    except MetricsError:  # an early end (lost in the take-off) may leave nothing to rate
+        if record.tracked_to_end:
+            raise
     if args.start == "ground" and not args.json:
         print(record.phases_summary())
     if not record.tracked_to_end:
