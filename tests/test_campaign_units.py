@@ -284,3 +284,13 @@ def test_simulate_names_a_fc_loop_a_direct_design_cannot_fly(capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "--fc-loop" in err and "direct" in err and "\n" not in err
+
+
+def test_on_time_vision_is_flown_once_whatever_the_compensation(tmp_path, airframe):
+    text = SPEC.replace("gust_scale = 2.0", "vision_latency_ms = [0.0, 50.0]\n"
+                        "latency_compensation = [true, false]")  # fmt: skip
+    spec = load_spec(write(tmp_path, text))
+    cases = generate_cases(spec, resolve_designs(spec, airframe, tmp_path), "af")
+    combos = {(c.factors["vision_latency_ms"], c.factors["latency_compensation"]) for c in cases}
+    assert combos == {(0.0, True), (50.0, True), (50.0, False)}
+    assert len(cases) == 2 * 2 * 2 * 3 * 3

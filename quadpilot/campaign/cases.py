@@ -35,7 +35,8 @@ class Case:
 
 def generate_cases(spec: CampaignSpec, designs: list[Design], airframe_sha256: str) -> list[Case]:
     """Every case of ``spec``, in a fixed order: design, then grid point, then draw;
-    a direct design's cases that differ only in the FC loop it does not fly, once."""
+    cases that differ only in what their flight does not have (a direct design's FC
+    loop, on-time vision's compensation) once."""
     draws = _draws(spec)
     grid_names = list(spec.grid)
     cases: dict[str, Case] = {}
@@ -45,6 +46,8 @@ def generate_cases(spec: CampaignSpec, designs: list[Design], airframe_sha256: s
                 values = {**spec.fixed, **dict(zip(grid_names, levels)), **drawn}
                 if design.gains.interface == "direct":
                     values["fc_loop"] = NO_FC_LOOP
+                if values["vision_latency_ms"] == 0:  # on time: nothing to compensate
+                    values["latency_compensation"] = FACTORS["latency_compensation"].default
                 factors = {name: values[name] for name in FACTORS}
                 key = case_key(design, factors, spec, airframe_sha256)
                 cases.setdefault(key, Case(design.name, design.gains_sha256, factors, key))

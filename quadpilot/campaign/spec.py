@@ -34,7 +34,8 @@
 Cases are designs × the grid's product × the draws; draw i has the same
 random values for every design and grid point, so designs are compared on
 the same flights.  A direct design flies no FC attitude loop: its cases
-have ``fc_loop = "none"`` and are flown once whatever the fc_loop levels.
+have ``fc_loop = "none"`` and are flown once whatever the fc_loop levels;
+likewise on-time vision (no latency) has ``latency_compensation = true``.
 Paths are relative to the spec file; a ``file:`` trajectory is read where
 the flight runs, relative to its working directory.
 Every mistake is a one-line ``SpecError`` naming the file and the key.
