@@ -19,8 +19,8 @@
     seed = { integers = [0, 999] }          # a table: one random draw per draw index
     inertia_scale = { uniform = [0.8, 1.2] }
     trajectory = "spiral"                   # a value: fixed
-    fc_loop = ["emulated", "ardupilot", "px4"]          # see `quadpilot campaign --help`
-    vision_latency_ms = { choice = [0.0, 50.0] }        # for every factor
+    fc_loop = ["emulated", "ardupilot", "px4"]  # `quadpilot campaign --help` lists
+    vision_latency_ms = { choice = [0.0, 50.0] }    # every factor and its default
 
     [thresholds]               # a case passes when every metric is at or below its limit
     steady_rms_error_m = 0.02
@@ -103,10 +103,6 @@ def _trajectory(value) -> str:
     return value
 
 
-def _heading_deg(value) -> float:
-    return _number(value)
-
-
 def _switch(value) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"{value!r} must be true or false")
@@ -143,7 +139,7 @@ class Factor:
         """The option reproducing ``value``: none at the default (simulate's default too);
         a switch factor (true by default) is the bare flag when false; a float is its
         repr, the shortest text that parses back to the same double."""
-        if value == self.default or value == NO_FC_LOOP:
+        if value == self.default or value == NO_FC_LOOP:  # "none": simulate's default too
             return []
         if isinstance(self.default, bool):
             return [self.simulate_flag]
@@ -164,7 +160,7 @@ FACTORS: dict[str, Factor] = {
     "fc_loop": Factor("emulated", _fc_loop, "--fc-loop",
                       "the FC's attitude loop flying an attitude design: "
                       f"{', '.join(FC_BUILTINS)}"),
-    "start_heading_deg": Factor(0.0, _heading_deg, "--start-yaw", "heading at the start, deg"),
+    "start_heading_deg": Factor(0.0, _number, "--start-yaw", "heading at the start, deg"),
     "start": Factor("hover", _start, "--start", "'hover' at the start point or 'ground'"),
     "takeoff_alt_m": Factor(1.0, _positive, "--takeoff-alt", "from the ground: climb this high"),
     "trajectory": Factor("spiral", _trajectory, "--trajectory",

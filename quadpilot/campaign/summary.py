@@ -104,8 +104,9 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         "",
         f"{n_cases} closed-loop flights on the nonlinear model; regenerate with `{command}`.",
         "",
-        f"A case passes when {limits} (steady window {settle}); a flight whose state "
-        "went non-finite has no metrics and fails.",
+        f"A case passes when {limits} (steady window {settle}); a flight the autopilot's "
+        "supervisor ended (loss of control) or whose state went non-finite has no metrics "
+        "and fails (its reason is shown).",
         "",
         "| design | gain file | cases | pass | pass fraction | no metrics | "
         f"median `{spec.error_metric}` |",
@@ -151,6 +152,8 @@ def _factor_texts(spec: CampaignSpec):
 def _cell(value) -> str:
     if value is None:
         return "—"
+    if isinstance(value, bool):
+        return str(value).lower()  # as the campaign file writes it
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
