@@ -135,6 +135,11 @@ def test_local_cluster_table_has_every_case_once(local_run):
         assert "quadpilot simulate" + first_command == simulate_command(
             factors, designs[design], spec
         )
+    px4 = [r for r in rows if r["fc_loop"] == "px4"]
+    px4_passed = sum(passes(r, spec.thresholds) for r in px4)
+    px4_lost = sum(r["error"] is not None for r in px4)
+    row_px4 = summary.split("| fc_loop | px4 | ")[1].split("\n")[0]
+    assert row_px4.startswith(f"— | {px4_passed}/{len(px4)}, {px4_lost} lost")  # not for ours
     assert (out / "error_vs_factors.png").stat().st_size > 0
     assert (out / "passfail_map.png").stat().st_size > 0
 

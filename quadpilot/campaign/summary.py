@@ -92,11 +92,11 @@ def write_summary(
         plot_pass_map(out_dir / MAP_PLOT, spec, designs, case_rows)
         plots.append((f"pass fraction over {' × '.join(spec.map_factors)}", MAP_PLOT))
     path = out_dir / "summary.md"
-    path.write_text(_markdown(spec, summaries, len(cases), command, plots))
+    path.write_text(_markdown(spec, summaries, len(cases), command, plots, case_rows))
     return path
 
 
-def _markdown(spec, summaries, n_cases, command, plots) -> str:
+def _markdown(spec, summaries, n_cases, command, plots, rows) -> str:
     limits = ", ".join(f"`{m}` ≤ {v:g}" for m, v in spec.thresholds.items())
     settle = "after the transient" if spec.settle_s is None else f"from {spec.settle_s:g} s"
     lines = [
@@ -120,6 +120,7 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         )
     lines += ["", "## Factors", "", "| factor | values |", "|---|---|"]
     lines += [f"| {name} | {text} |" for name, text in _factor_texts(spec)]
+    lines += _by_level(spec, summaries, rows)
     for s in summaries:
         if not s.worst:
             continue
@@ -137,6 +138,39 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
     for title, name in plots:
         lines += ["", f"![{title}]({name})"]
     return "\n".join(lines) + "\n"
+
+
+def _by_level(spec: CampaignSpec, summaries: list[DesignSummary], rows: list[dict]) -> list[str]:
+    """Per level of each factor with levels (a grid, or random choices), per design: the
+    cases that pass, those lost (no metrics) and the median error of the others."""
+    names = [n for n in spec.varied if n in spec.grid or spec.random[n].kind == "choice"]
+    if not names:
+        return []
+    designs = [s.design.name for s in summaries]
+    lines = ["", "## By factor level", "",
+             f"Per design: pass / cases, lost (no metrics), median `{spec.error_metric}` of "
+             "the flights that kept their metrics.", "",
+             "| factor | level | " + " | ".join(designs) + " |",
+             "|---|---|" + "---|" * len(designs)]  # fmt: skip
+    for name in names:
+        levels = list(dict.fromkeys(r[name] for r in rows))
+        for level in sorted(levels, key=lambda v: (str(type(v)), v)):
+            cells = []
+            for design in designs:
+                mine = [r for r in rows if r["design"] == design and r[name] == level]
+                cells.append(_level_cell(spec, mine))
+            lines.append(f"| {name} | {_cell(level)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _level_cell(spec: CampaignSpec, rows: list[dict]) -> str:
+    if not rows:
+        return "—"
+    passed = sum(passes(r, spec.thresholds) for r in rows)
+    lost = sum(r[ERROR_COLUMN] is not None for r in rows)
+    errors = [r[spec.error_metric] for r in rows if r[spec.error_metric] is not None]
+    median = f", median {np.median(errors):.3g}" if errors else ""
+    return f"{passed}/{len(rows)}, {lost} lost{median}"
 
 
 def _factor_texts(spec: CampaignSpec):
