@@ -4,7 +4,8 @@ A case passes when it has metrics and each threshold's metric is at or below
 its limit; its severity is the largest metric / limit ratio (infinite without
 metrics), which ranks the worst cases.  Written to the output directory:
 ``summary.md``, ``error_vs_factors.png`` (the error metric against each
-varied factor) and ``passfail_map.png`` (pass fraction over two factors).
+varied factor, lost flights as crosses along the top) and
+``passfail_map.png`` (pass fraction over two factors).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from .results import ERROR_COLUMN
 from .spec import FACTORS, CampaignSpec
 
 MAP_BINS = 6  # bins of a random numeric factor on the pass/fail map
+LOST_MARK_Y = 0.97  # height of a lost flight's cross in the error plots, axes fraction
 ERROR_PLOT = "error_vs_factors.png"
 MAP_PLOT = "passfail_map.png"
 
@@ -215,7 +217,10 @@ def plot_errors(path: Path, spec: CampaignSpec, designs: list[Design], rows: lis
             x = x_all[pick]
             if labels is not None:  # categories: offset the designs side by side
                 x = x + 0.12 * (k - (len(designs) - 1) / 2)
-            ax.plot(x, y, "o", ms=3, alpha=0.5, label=design.name)
+            line = ax.plot(x, y, "o", ms=3, alpha=0.5, label=design.name)[0]
+            lost = np.isnan(y)  # no metrics: drawn as crosses along the top edge
+            ax.plot(x[lost], np.full(lost.sum(), LOST_MARK_Y), "x", ms=4, alpha=0.6,
+                    color=line.get_color(), transform=ax.get_xaxis_transform())  # fmt: skip
         if limit is not None:
             ax.axhline(limit, color="k", ls="--", lw=0.8)
         if labels is not None:
@@ -227,7 +232,8 @@ def plot_errors(path: Path, spec: CampaignSpec, designs: list[Design], rows: lis
     for ax in list(axes.flat)[len(names) :]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"{spec.name}: {spec.error_metric} per case (dashed: threshold)")
+    fig.suptitle(f"{spec.name}: {spec.error_metric} per case (dashed: threshold; "
+                 "crosses along the top: lost, no metrics)")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
