@@ -4,7 +4,8 @@ A case passes when it has metrics and each threshold's metric is at or below
 its limit; its severity is the largest metric / limit ratio (infinite without
 metrics), which ranks the worst cases.  Written to the output directory:
 ``summary.md``, ``error_vs_factors.png`` (the error metric against each
-varied factor) and ``passfail_map.png`` (pass fraction over two factors).
+varied factor, lost flights as crosses along the top) and
+``passfail_map.png`` (pass fraction over two factors).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from .results import ERROR_COLUMN
 from .spec import FACTORS, CampaignSpec
 
 MAP_BINS = 6  # bins of a random numeric factor on the pass/fail map
+LOST_MARK_Y = 0.97  # height of a lost flight's cross in the error plots, axes fraction
 ERROR_PLOT = "error_vs_factors.png"
 MAP_PLOT = "passfail_map.png"
 
@@ -92,11 +94,11 @@ def write_summary(
         plot_pass_map(out_dir / MAP_PLOT, spec, designs, case_rows)
         plots.append((f"pass fraction over {' × '.join(spec.map_factors)}", MAP_PLOT))
     path = out_dir / "summary.md"
-    path.write_text(_markdown(spec, summaries, len(cases), command, plots))
+    path.write_text(_markdown(spec, summaries, len(cases), command, plots, case_rows))
     return path
 
 
-def _markdown(spec, summaries, n_cases, command, plots) -> str:
+def _markdown(spec, summaries, n_cases, command, plots, rows) -> str:
     limits = ", ".join(f"`{m}` ≤ {v:g}" for m, v in spec.thresholds.items())
     settle = "after the transient" if spec.settle_s is None else f"from {spec.settle_s:g} s"
     lines = [
@@ -104,8 +106,9 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         "",
         f"{n_cases} closed-loop flights on the nonlinear model; regenerate with `{command}`.",
         "",
-        f"A case passes when {limits} (steady window {settle}); a flight whose state "
-        "went non-finite has no metrics and fails.",
+        f"A case passes when {limits} (steady window {settle}); a flight the autopilot's "
+        "supervisor ended (loss of control) or whose state went non-finite has no metrics "
+        "and fails (its reason is shown).",
         "",
         "| design | gain file | cases | pass | pass fraction | no metrics | "
         f"median `{spec.error_metric}` |",
@@ -119,6 +122,7 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
         )
     lines += ["", "## Factors", "", "| factor | values |", "|---|---|"]
     lines += [f"| {name} | {text} |" for name, text in _factor_texts(spec)]
+    lines += _by_level(spec, summaries, rows)
     for s in summaries:
         if not s.worst:
             continue
@@ -138,6 +142,39 @@ def _markdown(spec, summaries, n_cases, command, plots) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _by_level(spec: CampaignSpec, summaries: list[DesignSummary], rows: list[dict]) -> list[str]:
+    """Per level of each factor with levels (a grid, or random choices), per design: the
+    cases that pass, those lost (no metrics) and the median error of the others."""
+    names = [n for n in spec.varied if n in spec.grid or spec.random[n].kind == "choice"]
+    if not names:
+        return []
+    designs = [s.design.name for s in summaries]
+    lines = ["", "## By factor level", "",
+             f"Per design: pass / cases, lost (no metrics), median `{spec.error_metric}` of "
+             "the flights that kept their metrics.", "",
+             "| factor | level | " + " | ".join(designs) + " |",
+             "|---|---|" + "---|" * len(designs)]  # fmt: skip
+    for name in names:
+        levels = list(dict.fromkeys(r[name] for r in rows))
+        for level in sorted(levels, key=lambda v: (str(type(v)), v)):
+            cells = []
+            for design in designs:
+                mine = [r for r in rows if r["design"] == design and r[name] == level]
+                cells.append(_level_cell(spec, mine))
+            lines.append(f"| {name} | {_cell(level)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _level_cell(spec: CampaignSpec, rows: list[dict]) -> str:
+    if not rows:
+        return "—"
+    passed = sum(passes(r, spec.thresholds) for r in rows)
+    lost = sum(r[ERROR_COLUMN] is not None for r in rows)
+    errors = [r[spec.error_metric] for r in rows if r[spec.error_metric] is not None]
+    median = f", median {np.median(errors):.3g}" if errors else ""
+    return f"{passed}/{len(rows)}, {lost} lost{median}"
+
+
 def _factor_texts(spec: CampaignSpec):
     for name in spec.grid:
         yield name, "grid: " + ", ".join(_cell(v) for v in spec.grid[name])
@@ -151,6 +188,8 @@ def _factor_texts(spec: CampaignSpec):
 def _cell(value) -> str:
     if value is None:
         return "—"
+    if isinstance(value, bool):
+        return str(value).lower()  # as the campaign file writes it
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
@@ -178,7 +217,10 @@ def plot_errors(path: Path, spec: CampaignSpec, designs: list[Design], rows: lis
             x = x_all[pick]
             if labels is not None:  # categories: offset the designs side by side
                 x = x + 0.12 * (k - (len(designs) - 1) / 2)
-            ax.plot(x, y, "o", ms=3, alpha=0.5, label=design.name)
+            line = ax.plot(x, y, "o", ms=3, alpha=0.5, label=design.name)[0]
+            lost = np.isnan(y)  # no metrics: drawn as crosses along the top edge
+            ax.plot(x[lost], np.full(lost.sum(), LOST_MARK_Y), "x", ms=4, alpha=0.6,
+                    color=line.get_color(), transform=ax.get_xaxis_transform())  # fmt: skip
         if limit is not None:
             ax.axhline(limit, color="k", ls="--", lw=0.8)
         if labels is not None:
@@ -190,7 +232,8 @@ def plot_errors(path: Path, spec: CampaignSpec, designs: list[Design], rows: lis
     for ax in list(axes.flat)[len(names) :]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"{spec.name}: {spec.error_metric} per case (dashed: threshold)")
+    fig.suptitle(f"{spec.name}: {spec.error_metric} per case (dashed: threshold; "
+                 "crosses along the top: lost, no metrics)")  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -217,6 +260,7 @@ def _cells(spec: CampaignSpec, name: str, values: list) -> tuple[np.ndarray, lis
         index = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, MAP_BINS - 1)
         labels = [f"{a:.3g}–{b:.3g}" for a, b in zip(edges[:-1], edges[1:])]
         return index, labels
+    levels += sorted(set(values) - set(levels), key=str)  # a direct design's fc_loop "none"
     return np.array([levels.index(v) for v in values]), [_cell(v) for v in levels]
 
 
