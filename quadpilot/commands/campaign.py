@@ -21,18 +21,9 @@ import sys
 from pathlib import Path
 
 from quadpilot.campaign import spec as campaign_spec
+from quadpilot.commands.common import positive_int
 
 HELP = "fly a robustness campaign (designs × factors) on Dask and summarize it"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return value
 
 
 def _factor_help() -> str:
@@ -50,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: "
                         "start a LocalCluster here)")  # fmt: skip
-    p.add_argument("--workers", type=_positive_int, metavar="N",
+    p.add_argument("--workers", type=positive_int, metavar="N",
                    help="LocalCluster worker processes (default: one per core)")  # fmt: skip
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default: out/campaign-<spec name>)")  # fmt: skip
@@ -58,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the results in --out; fly only the cases missing there")  # fmt: skip
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet",
                    help="results table format (default: parquet)")  # fmt: skip
-    p.add_argument("--batch-size", type=_positive_int, metavar="N",
+    p.add_argument("--batch-size", type=positive_int, metavar="N",
                    help="cases per Dask task (default: about four tasks per worker, at most 64 "
                         "cases)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -33,15 +33,24 @@ def positive(text: str) -> float:
     return value
 
 
-def seed(text: str) -> int:
-    """A random seed: numpy takes only integers >= 0."""
+def _integer_at_least(text: str, minimum: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
     return value
+
+
+def seed(text: str) -> int:
+    """A random seed: numpy takes only integers >= 0."""
+    return _integer_at_least(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """A count of at least one (workers, cases per batch)."""
+    return _integer_at_least(text, 1)
 
 
 def at_most(limit: float, unit: str, base=None):
