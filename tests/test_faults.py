@@ -27,9 +27,9 @@ import numpy as np
 import pytest
 from conftest import GAINS_DIR
 
+from quadpilot.link.truth import TRUTH_ORDER, is_truth
 from sitl.client import SitlClient
 from sitl.faultproxy import TO_COMPANION, TO_VEHICLE, FaultProxy, Faults
-from sitl.truth import TRUTH_ORDER, is_truth
 from sitl.wire import codec
 from sitl.wire import mavlink as M
 
