@@ -41,7 +41,18 @@ REQUIRED = {
 }
 # Commands run for real with each plausible value, after these arguments.
 RUN = {
-    "simulate": ["--gains", "direct-2int", "--duration", "0.3", "--json", "--trajectory", "hold"],
+    # the attitude design: every simulate option applies to it (--fc-loop among them)
+    "simulate": [
+        "--gains",
+        "attitude-2int",
+        "--interface",
+        "attitude",
+        "--duration",
+        "0.3",
+        "--json",
+        "--trajectory",
+        "hold",
+    ],  # fmt: skip
     "gains": [
         "--interface",
         "attitude",
@@ -92,7 +103,8 @@ PLAUSIBLE = {
     ("sitl", "--clock"): "fast", ("sitl", "--personality"): "ardupilot",
     ("sitl", "--setpoint-timeout-s"): "1", ("sitl", "--param"): "VIS_LATENCY_MS=10",
     ("sitl", "--land-delay-s"): "2", ("simulate", "--start"): "ground",
-    ("preflight", "--gains"): "attitude-2int",
+    ("preflight", "--gains"): "attitude-2int", ("simulate", "--gains"): "attitude-2int",
+    ("simulate", "--interface"): "attitude",
 }  # fmt: skip
 # A bad value per option, refused in one line with status 2.
 BAD = {

@@ -216,7 +216,7 @@ def test_gain_file_for_another_airframe_is_refused_unless_forced(airframe, tmp_p
     path = tmp_path / "g.json"
     save_gains(design_gains(airframe), path)
     other = airframe.scaled(mass=1.1).content_hash()
-    with pytest.raises(GainFileMismatch, match="--force"):
+    with pytest.raises(GainFileMismatch, match="design for it with `quadpilot gains"):
         load_gains(path, airframe_hash=other)
     forced = load_gains(path, airframe_hash=other, force=True)
     assert forced.provenance.airframe_name == airframe.name

@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 
+from quadpilot.cli import build_parser
 from quadpilot.commands import gains as gains_command
 from quadpilot.design.analysis import analyse
 from quadpilot.design.pipeline import design_gains, design_name
@@ -155,9 +156,11 @@ def test_mismatched_airframe_refused(gains, airframe, tmp_path):
 
 
 def _args(out, **kw):
-    base = dict(airframe=None, interface="direct", integrators="0", heading="no", model="default",
-                loop_rate=None, out=out, check=False, no_report=False, fc_loop=None)  # fmt: skip
-    return argparse.Namespace(**{**base, **kw})
+    """The gains command's arguments as its parser makes them (one design, fast)."""
+    args = build_parser().parse_args(["gains", "--interface", "direct", "--integrators", "0",
+                                      "--heading", "no", "--model", "default",
+                                      "--out", str(out)])  # fmt: skip
+    return argparse.Namespace(**{**vars(args), **kw})
 
 
 def test_cli_writes_report_unless_disabled_or_checking(tmp_path):

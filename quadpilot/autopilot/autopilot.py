@@ -75,6 +75,9 @@ log = logging.getLogger("quadpilot.autopilot")
 
 _LEVEL_STATES = ("P", "Q", "R", "phi", "theta")  # the level hold's feedback (heading free)
 TOUCHDOWN_HEIGHT_M = 0.05  # the estimate this close to the ground after our descent: down
+# Below this height over the ground of a flight from the ground the innovation gate is off:
+# ground contact is outside the model, so large innovations there say nothing of vision.
+UNGATED_HEIGHT_M = 0.3
 
 
 class Request(enum.StrEnum):
@@ -217,6 +220,7 @@ class Autopilot:
         self._t_s = self.flight_time_s(t_s)
         # 1. update
         if self.state in FLYING:
+            self.estimator.gating = not self._near_ground()
             if new_tick:
                 self.estimator.open_tick(self._t_s)
             self._update(measurements)
@@ -375,6 +379,13 @@ class Autopilot:
             return math.nan
         offsets = [abs(v) for v in (self.estimator.position_ned_m - self.start_ned_m).tolist()]
         return math.nan if any(v != v for v in offsets) else max(offsets)
+
+    def _near_ground(self) -> bool:
+        """The estimate within UNGATED_HEIGHT_M of the ground of a flight from the ground."""
+        plan = self.plan
+        if plan is None or plan.ground_ned_m is None:
+            return False
+        return plan.ground_ned_m[2] - self.estimator.position_ned_m[2] < UNGATED_HEIGHT_M
 
     def _touched_down(self) -> bool:
         """Our descent has reached the ground (the estimate within TOUCHDOWN_HEIGHT_M)."""

@@ -139,6 +139,7 @@ class StateEstimator:
         self._x_now = self.kf.x  # the horizon's estimate brought to now
         self.rejected = 0  # non-finite or unknown outputs
         self.gated = 0  # beyond the innovation gate: not fused
+        self.gating = True  # False: the gate is off (the caller knows the model is wrong)
         self.late = 0  # measurements later than the fusion delay
 
     def reset(self, x16: np.ndarray, initial_std: dict[str, float] | None = None) -> None:
@@ -252,7 +253,7 @@ class StateEstimator:
         PHT = self.kf.P @ H.T
         S = H @ PHT + R
         y = z - y_pred
-        if gated_rows:
+        if gated_rows and self.gating:
             yv = y[gated_rows]
             chi_square = float(yv @ np.linalg.solve(S[np.ix_(gated_rows, gated_rows)], yv))
             if not chi_square <= gate:
