@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from quadpilot.cli import main
+from quadpilot.cli import build_parser, main
 from quadpilot.commands import gains as gains_command
 from quadpilot.commands import identify as identify_command
 from quadpilot.design.identify import (
@@ -185,9 +185,10 @@ def test_excitation_flight_recovers_every_axis(excitation_log, truth, tmp_path):
 def test_gains_designs_for_the_identified_loop(spiral_log, tmp_path, airframe):
     fc_file = tmp_path / "fc.toml"
     identify_command.run(_args(spiral_log / "flight.csv", fc_file))
-    args = argparse.Namespace(airframe=None, interface="all", integrators="2", heading="no",
-                              model="all", loop_rate=None, out=tmp_path / "g", check=False,
-                              no_report=True, fc_loop=str(fc_file))  # fmt: skip
+    args = build_parser().parse_args(["gains", "--interface", "all", "--integrators", "2",
+                                      "--heading", "no", "--model", "all", "--out",
+                                      str(tmp_path / "g"), "--no-report", "--fc-loop",
+                                      str(fc_file)])  # fmt: skip
     assert gains_command.run(args) == 0
     written = sorted(p.name for p in (tmp_path / "g").iterdir())
     assert written == ["attitude-2int-bryson.json", "attitude-2int.json"]  # attitude only
