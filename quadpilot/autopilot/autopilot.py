@@ -380,20 +380,24 @@ class Autopilot:
         offsets = [abs(v) for v in (self.estimator.position_ned_m - self.start_ned_m).tolist()]
         return math.nan if any(v != v for v in offsets) else max(offsets)
 
-    def _near_ground(self) -> bool:
-        """The estimate within UNGATED_HEIGHT_M of the ground of a flight from the ground."""
+    def _height_m(self) -> float | None:
+        """The estimate's height over the ground of a flight from the ground (else None)."""
         plan = self.plan
         if plan is None or plan.ground_ned_m is None:
-            return False
-        return plan.ground_ned_m[2] - self.estimator.position_ned_m[2] < UNGATED_HEIGHT_M
+            return None
+        return float(plan.ground_ned_m[2] - self.estimator.position_ned_m[2])
+
+    def _near_ground(self) -> bool:
+        """The estimate within UNGATED_HEIGHT_M of the ground of a flight from the ground."""
+        height_m = self._height_m()
+        return height_m is not None and height_m < UNGATED_HEIGHT_M
 
     def _touched_down(self) -> bool:
         """Our descent has reached the ground (the estimate within TOUCHDOWN_HEIGHT_M)."""
         plan = self.plan
         if self.state != FlightState.TRACKING or plan is None or plan.landing_end_s is None:
             return False
-        height_m = plan.ground_ned_m[2] - self.estimator.position_ned_m[2]
-        return self._t_s >= plan.landing_end_s and height_m <= TOUCHDOWN_HEIGHT_M
+        return self._t_s >= plan.landing_end_s and self._height_m() <= TOUCHDOWN_HEIGHT_M
 
     def _advance_reference(self) -> None:
         """This tick's target from the plan and its shaped version, in tracked order."""
