@@ -98,6 +98,14 @@ def _start_sitl(cmd: list[str], env: dict, cwd: Path) -> tuple[subprocess.Popen,
     raise RuntimeError(f"the SITL from {cwd} did not report its port")
 
 
+def _from_hover(source: Path, env: dict) -> list[str]:
+    """``--start hover`` where the source's fly has it (it starts from the ground by
+    default); older sources start in hover without it."""
+    shown = subprocess.run([sys.executable, "-m", "quadpilot", "fly", "--help"], env=env,
+                           cwd=source, capture_output=True, text=True).stdout  # fmt: skip
+    return ["--start", "hover"] if "--start {ground,hover}" in shown else []
+
+
 def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> float:
     """Simulated s per wall s of one `quadpilot fly` of ``sim_s`` against a fresh lockstep
     SITL: from its .tlog, the ATTITUDE clock (simulated) against the log's wall stamps,
@@ -112,6 +120,7 @@ def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> float:
         done = subprocess.run(
             [sys.executable, "-m", "quadpilot", "fly", "--connect", f"udpout:127.0.0.1:{port}",
              "--gains", str(source / "gains" / "direct-2int.json"), "--trajectory", "spiral",
+             *_from_hover(source, env),
              "--duration", f"{sim_s:g}", "--preflight-window", "0", "--json", "--log", log_dir],
             env=env, cwd=source, capture_output=True, text=True,
         )  # fmt: skip
