@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadpilot.autopilot.supervisor import DEFAULT_LIMITS, UNWATCHED_TRACK
 from quadpilot.closedloop import FlightRecord, NoiseSettings, simulate_closed_loop
 from quadpilot.gainfile import load_gains
 from quadpilot.metrics import DEFAULT_SETTLE_S, TRANSIENT_THRESHOLD_M
@@ -128,7 +129,10 @@ def step_table(f: Flights) -> str:
         for spec, duration_s in STEP_SPECS:
             cells = [f"`{design}`", "corner (file)" if spec == "corner" else f"`{spec}`"]
             for limits in (None, UNSHAPED):
-                r = f.fly(design, spec, duration_s, reference_limits=limits)
+                # unshaped, the step itself is the tracking error: the off-track failsafe
+                # would land at once, and the column is about the control law
+                watch = DEFAULT_LIMITS if limits is None else UNWATCHED_TRACK
+                r = f.fly(design, spec, duration_s, reference_limits=limits, limits=watch)
                 m = r.metrics()
                 final = r.position_error_m[-1] if r.tracked_to_end else math.inf
                 cells += [_num(m.max_tilt_deg, ".1f"), _num(m.transient_s, ".1f"), _mm(final)]

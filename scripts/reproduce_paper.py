@@ -24,6 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from quadpilot.autopilot.supervisor import UNWATCHED_TRACK  # noqa: E402
 from quadpilot.closedloop import FlightRecord, NoiseSettings, simulate_closed_loop  # noqa: E402
 from quadpilot.design.pipeline import design_gains  # noqa: E402
 from quadpilot.metrics import DEFAULT_SETTLE_S, TRANSIENT_THRESHOLD_M, format_table  # noqa: E402
@@ -46,8 +47,9 @@ TRAJECTORY = "spiral"
 def fly(gains, airframe, duration_s, noise=None) -> FlightRecord:
     trajectory = parse_trajectory(TRAJECTORY, start_ned_m=gains.trim_x[S.POS])
     return simulate_closed_loop(
-        gains, trajectory, duration_s=duration_s, airframe=airframe, noise=noise
-    )
+        gains, trajectory, duration_s=duration_s, airframe=airframe, noise=noise,
+        limits=UNWATCHED_TRACK,
+    )  # fmt: skip
 
 
 def late_errors_m(record: FlightRecord) -> tuple[float, float]:

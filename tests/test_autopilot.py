@@ -179,6 +179,20 @@ def test_a_vehicle_past_the_tilt_limit_lands(gains):
     assert d.state == S.LANDING and "loss of control: tilt 70°" in d.transition.reason
 
 
+def test_an_estimate_off_track_for_too_long_lands(gains):
+    # vision says the vehicle sits 1.5 m from the reference and stays there whatever the
+    # servo commands (no gate refuses it): inside the box, level, never 2 s saturated
+    ap = _tracking(gains, gate_probability=None, max_track_error_m=1.0, max_off_track_s=0.5)
+    decisions = _fly(ap, 300, t0_s=_next_t_s(ap), x_m=1.5)
+    at = next(i for i, d in enumerate(decisions) if d.state == S.LANDING)
+    land = decisions[at]
+    off = next(i for i, d in enumerate(decisions)
+               if np.linalg.norm(d.estimate[:3] - d.shaped[:3]) > 1.0)  # fmt: skip
+    assert land.request == Request.LAND
+    assert "loss of control: off track by more than 1 m" in land.transition.reason
+    assert (at - off) * DT_S == pytest.approx(0.5, abs=2.01 * DT_S)
+
+
 def test_end_lands_a_flying_or_starting_vehicle(gains):
     ap = _tracking(gains)
     tr = ap.end("flight finished")
@@ -219,6 +233,8 @@ def _health(**kw):
         (S.TRACKING, _health(rate_rad_s=math.radians(599)), None),
         (S.TRACKING, _health(saturated_s=2.01), S.LANDING),
         (S.TRACKING, _health(saturated_s=1.99, tilt_rad=math.radians(59)), None),
+        (S.TRACKING, _health(off_track_s=1.01), S.LANDING),
+        (S.TRACKING, _health(off_track_s=0.99), None),
         (S.TRACKING, _health(in_setpoint_mode=False), S.DONE),
         (S.LANDING, _health(in_setpoint_mode=False), None),
         (S.LANDING, _health(heartbeat_age_s=5.1), S.DONE),

@@ -162,7 +162,7 @@ def test_compensated_latency_keeps_the_steady_error(latency):
 def test_uncompensated_latency_degrades_then_diverges(latency):
     compensated = latency[30, True].metrics().steady_rms_error_m
     assert latency[30, False].metrics().steady_rms_error_m > UNCOMPENSATED_WORSE * compensated
-    assert not latency[100, False].tracked_to_end  # the supervisor's box lands it
+    assert not latency[100, False].tracked_to_end  # the supervisor lands it
 
 
 @pytest.mark.parametrize("design", ["attitude-2int", "direct-2int-paper", "attitude-2int-heading"])

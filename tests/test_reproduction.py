@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from quadpilot.autopilot.supervisor import UNWATCHED_TRACK
 from quadpilot.closedloop import NoiseSettings, simulate_closed_loop
 from quadpilot.design.pipeline import design_gains
 from quadpilot.model import state as S
@@ -50,7 +51,9 @@ def flights(airframe, spiral):
     for name, (itf, model) in DESIGNS.items():
         for n in (0, 1, 2):
             g = design_gains(airframe, interface=itf, n_integrators=n, model=model)
-            out[name, n] = simulate_closed_loop(g, spiral, duration_s=DURATION_S, airframe=airframe)
+            out[name, n] = simulate_closed_loop(
+                g, spiral, duration_s=DURATION_S, airframe=airframe, limits=UNWATCHED_TRACK
+            )
     return out
 
 

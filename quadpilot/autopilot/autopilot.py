@@ -171,6 +171,7 @@ class Autopilot:
         self._since_s = 0.0
         self._last_vision_s = 0.0
         self._saturated_since_s: float | None = None  # a lift/tilt input clipped every tick since
+        self._off_track_since_s: float | None = None  # beyond max_track_error_m every tick since
         # The inputs whose saturation is a loss of control: all but yaw, which the
         # position does not need (per-channel anti-windup keeps the rest tracking).
         self._lift_tilt_rows = [row for name, row in gains.input_row.items()
@@ -226,6 +227,13 @@ class Autopilot:
             self._update(measurements)
             self.estimator.fuse_due()
         # 2. supervise
+        if self.state == FlightState.TRACKING and not self._track_error_m() <= (
+            self.limits.max_track_error_m
+        ):  # NaN too
+            if self._off_track_since_s is None:
+                self._off_track_since_s = self._t_s
+        else:
+            self._off_track_since_s = None
         latest = self._latest
         health = Health(
             t_s=self._t_s, in_state_s=self._t_s - self._since_s,
@@ -236,6 +244,8 @@ class Autopilot:
             rate_rad_s=max(abs(latest.get(n, 0.0)) for n in ("P", "Q", "R")),
             saturated_s=0.0 if self._saturated_since_s is None
             else self._t_s - self._saturated_since_s,
+            off_track_s=0.0 if self._off_track_since_s is None
+            else self._t_s - self._off_track_since_s,
             in_setpoint_mode=vehicle.in_setpoint_mode, heartbeat_age_s=vehicle.heartbeat_age_s,
         )  # fmt: skip
         verdict = supervise(self.state, health, self.limits)
@@ -379,6 +389,12 @@ class Autopilot:
             return math.nan
         offsets = [abs(v) for v in (self.estimator.position_ned_m - self.start_ned_m).tolist()]
         return math.nan if any(v != v for v in offsets) else max(offsets)
+
+    def _track_error_m(self) -> float:
+        """The estimate's distance from the position the servo follows (0 before a plan)."""
+        if self._reference_t_s is None:
+            return 0.0
+        return float(np.linalg.norm(self.estimator.position_ned_m - self._shaped[:3]))
 
     def _height_m(self) -> float | None:
         """The estimate's height over the ground of a flight from the ground (else None)."""

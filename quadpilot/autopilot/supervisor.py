@@ -21,7 +21,10 @@ that go with a state (land, stop sending).  States:
 
 Loss of control while flying — tilt beyond ``max_tilt_rad``, a body rate
 beyond ``max_rate_rad_s``, a lift or tilt input (not yaw) saturated without a
-break for ``max_saturated_s`` — lands; so does an estimate outside the box.  A vehicle
+break for ``max_saturated_s``, the estimate farther than ``max_track_error_m``
+from the reference the servo follows without a break for ``max_off_track_s``
+(a loop that diverges slowly, within every other limit) — lands; so does an
+estimate outside the box.  A vehicle
 that someone else disarms, or moves out of the setpoint mode, is theirs: we
 stop (DONE) and do not fight them.
 """
@@ -58,11 +61,18 @@ class SupervisorLimits:
     # paper's noise with 100 ms of compensated vision latency and still tracks
     max_rate_rad_s: float = math.radians(600.0)
     max_saturated_s: float = 2.0  # a lift or tilt input at its limit every tick this long
+    # the estimate's distance from the shaped reference: ten times the worst steady error
+    # of the committed designs outside the lab, far above what a shaped step leaves
+    max_track_error_m: float = 1.0
+    max_off_track_s: float = 1.0  # ... beyond max_track_error_m every tick this long
     resume_s: float = 2.0  # an ATTITUDE stream back within this (vehicle time) resumes
     heartbeat_timeout_s: float = 5.0  # wall seconds without the vehicle's heartbeat: lost
 
 
 DEFAULT_LIMITS = SupervisorLimits()
+# For experiments on the control law itself (the paper's figures, unshaped steps),
+# where the error is the result to show rather than a failure to end the flight on.
+UNWATCHED_TRACK = dataclasses.replace(DEFAULT_LIMITS, max_off_track_s=math.inf)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +88,7 @@ class Health:
     tilt_rad: float = 0.0  # measured: the angle of body z from the vertical
     rate_rad_s: float = 0.0  # measured: the largest body rate magnitude on any axis
     saturated_s: float = 0.0  # how long a lift or tilt input has been at its limit every tick
+    off_track_s: float = 0.0  # how long the estimate has been beyond max_track_error_m
     in_setpoint_mode: bool = True  # the heartbeat shows the mode that flies our setpoints
     heartbeat_age_s: float = 0.0  # wall seconds since the vehicle's last heartbeat
 
@@ -154,4 +165,7 @@ def _loss_of_control(h: Health, limits: SupervisorLimits) -> str | None:
                 f"{math.degrees(limits.max_rate_rad_s):g} °/s")  # fmt: skip
     if h.saturated_s > limits.max_saturated_s:
         return f"inputs saturated for {h.saturated_s:.1f} s (> {limits.max_saturated_s:g} s)"
+    if h.off_track_s > limits.max_off_track_s:
+        return (f"off track by more than {limits.max_track_error_m:g} m for "
+                f"{h.off_track_s:.1f} s (> {limits.max_off_track_s:g} s)")  # fmt: skip
     return None
