@@ -84,6 +84,33 @@ def test_vision_silent_holds_level_then_lands_then_done_when_disarmed(gains):
     assert done.state == S.DONE and done.transition.reason == "landed: vehicle disarmed"
 
 
+def test_the_vision_hold_keeps_the_hover_thrust_the_integrators_learned(committed_gains):
+    gains = committed_gains("attitude-2int")
+    thrust = gains.input_row["thrust"]
+    ap = Autopilot(gains, "hold")
+    # vision shows the vehicle 2 mm below the hold for 0.2 s, as a vehicle heavier than
+    # the model sags, then back on it: the Z integrators keep what they learned
+    for k in range(100):
+        ap.step(k * DT_S, _sunk(k * DT_S, 0.002 if 0 < k <= 20 else 0.0))
+    assert ap.servo.lift_integral_du()[thrust] > 0.0 and ap.state == S.TRACKING
+    t0 = 100 * DT_S
+    after = [ap.step(t0 + k * DT_S, _sunk(t0 + k * DT_S, 0.0, vision=False)) for k in range(80)]
+    holds = [d for d in after if d.state == S.VISION_HOLD]
+    learned = ap.servo.lift_integral_du()[thrust]  # frozen since the hold began
+    assert len(holds) > 10 and learned > 0.0
+    for hold in holds:
+        assert hold.u[thrust] == pytest.approx(gains.trim_u[thrust] + learned)  # not trim alone
+        np.testing.assert_allclose(
+            np.delete(hold.u, thrust), np.delete(gains.trim_u, thrust), atol=1e-9
+        )  # level: no tilt, no turn
+
+
+def _sunk(t_s, depth_m, vision=True):
+    out = _measurements(t_s, vision=vision)
+    return [Measurement(POSITION, t_s, dict(X=0.0, Y=0.0, Z=HOVER_Z_M + depth_m))
+            if m.kind == POSITION else m for m in out]  # fmt: skip
+
+
 def test_estimate_outside_the_box_lands(gains):
     box_m = 0.2
     # vision jumped 0.5 m away, and no innovation gate refuses it (the box is the

@@ -447,14 +447,15 @@ class Autopilot:
         return None
 
     def _level_hold(self) -> np.ndarray:
-        """Level at hover thrust: trim input, plus (direct) the design's attitude feedback."""
-        u = self.gains.trim_u.copy()
+        """Level at hover thrust: the trim input with the hover-thrust error the servo's
+        Z integrators learned (a trim thrust alone climbs or sinks by that error), plus
+        (direct) the design's attitude feedback."""
+        du = self.servo.lift_integral_du()
         if self.gains.interface == "direct":
             rows = self._level_rows
-            du = -self.gains.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
-            limits = self.gains.servo.input_limits
-            u += np.clip(du, -limits, limits)
-        return u
+            du = du - self.gains.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
+        limits = self.gains.servo.input_limits
+        return self.gains.trim_u + np.clip(du, -limits, limits)
 
     def _enter(self, state: FlightState, reason: str, at_s: float | None = None) -> None:
         t_s = self._t_s if at_s is None else at_s

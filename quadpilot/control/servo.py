@@ -58,6 +58,9 @@ class ServoLaw:
         KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
         KII = gains.servo.KII if gains.servo.KII.size else np.zeros((m, p))
         self._K_e = np.hstack([KI, KII])  # on [e_I; e_II]
+        z_col = gains.tracked_names.index("Z")
+        self._K_lift = np.stack([KI[:, z_col], KII[:, z_col]])  # the Z integrators' gains
+        self._z_tracked = z_col
         self.drives = np.vstack([_driven_inputs(KI, self.limits),
                                  _driven_inputs(KII, self.limits)])  # fmt: skip
         columns = np.arange(p)
@@ -74,6 +77,12 @@ class ServoLaw:
     @property
     def e_ii(self) -> np.ndarray:
         return self._e[1]
+
+    def lift_integral_du(self) -> np.ndarray:
+        """What the Z integrators add to the input now (heading-free): the hover-thrust
+        error they have learned, for a level hold that keeps it."""
+        e_z = self._e[:, self._z_tracked]
+        return -(self._K_lift[0] * e_z[0] + self._K_lift[1] * e_z[1])
 
     def reset(self) -> None:
         self._e[:] = 0.0
