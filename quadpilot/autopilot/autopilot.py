@@ -13,8 +13,9 @@ stabilizer step cuts it, in this fixed order:
 3. command   — the flight plan's target (take-off, trajectory, landing:
                ``reference.plan``), shaped into a move the design can follow
                (``reference.shaping``), and the servo law on the estimate in
-               the heading frame (tracking); a level hold; a keep-alive while
-               the vehicle lands; or nothing;
+               the heading frame (tracking), plus an excitation flight's
+               offsets on its trajectory (``reference.excite``); a level hold;
+               a keep-alive while the vehicle lands; or nothing;
 4. predict   — the estimate advanced one tick with the input just decided,
                the model turned to the heading.
 
@@ -67,6 +68,7 @@ from quadpilot.gainfile import Gains
 from quadpilot.measurement import POSITION, VELOCITY, Measurement
 from quadpilot.model import state as S
 from quadpilot.reference.base import Trajectory
+from quadpilot.reference.excite import ExciteTrajectory
 from quadpilot.reference.plan import DEFAULT_TAKEOFF, FlightPlan, Phase, Takeoff
 from quadpilot.reference.shaping import ReferenceLimits, ReferenceShaper, limits_for
 from quadpilot.reference.spec import parse_trajectory
@@ -151,6 +153,10 @@ class Autopilot:
             raise ValueError(f"estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}")
         self.gains, self.limits = gains, limits
         self._trajectory_spec = trajectory
+        probe = trajectory if isinstance(trajectory, Trajectory) else parse_trajectory(trajectory)
+        self._excitation = probe if isinstance(probe, ExciteTrajectory) else None
+        if self._excitation is not None:
+            self._excitation.check_design(gains)  # the direct interface, or too large: refused
         self.takeoff = takeoff
         self._initial_std = dict(initial_std)
         gate = {"gate_probability": gate_probability} if estimator == "full" else {}
@@ -423,12 +429,23 @@ class Autopilot:
         if self.state == FlightState.STARTING:  # answer the tick while vision comes in:
             return self.gains.trim_u.copy()  # level at hover (a lockstep clock moves on)
         if self.state == FlightState.TRACKING:
-            return self.servo.command(self.estimator.x_dev, self._shaped, heading_rad)
+            return self._excited(self.servo.command(self.estimator.x_dev, self._shaped,
+                                                    heading_rad))  # fmt: skip
         if self.state == FlightState.VISION_HOLD:
             return self._level_hold()
         if self.state == FlightState.LANDING:  # answer the tick; the vehicle ignores it outside
             return self.gains.trim_u.copy()  # its setpoint mode (and a lockstep clock moves on)
         return None
+
+    def _excited(self, u: np.ndarray) -> np.ndarray:
+        """An excitation flight's offsets (``reference.excite``) on the servo's command,
+        in the trajectory phase only; the sum clipped to the design's input limits (the
+        servo's own clipping, which the supervisor watches, is left as it was)."""
+        if self._excitation is None or self._phase != Phase.TRAJECTORY:
+            return u
+        du = self._excitation.input_offsets(self._t_s - self.plan.trajectory_start_s, self.gains)
+        trim, limits = self.gains.trim_u, self.servo.limits
+        return np.clip(u + du, trim - limits, trim + limits)
 
     def _level_hold(self) -> np.ndarray:
         """Level at hover thrust: trim input, plus (direct) the design's attitude feedback."""

@@ -18,15 +18,17 @@ from quadpilot.reference.base import (
     start_point,
 )
 from quadpilot.reference.csv_file import HEADER, load_file_trajectory
+from quadpilot.reference.excite import BAND_HZ, FADE_S, ExciteTrajectory
 from quadpilot.reference.heading import parse_heading
 from quadpilot.reference.hold import HoldTrajectory
 from quadpilot.reference.ramp import RampTrajectory
 from quadpilot.reference.spiral import SpiralTrajectory
 
-KINDS = ("hold", "ramp", "spiral", "file")
+KINDS = ("hold", "ramp", "spiral", "excite", "file")
 HOLD_AXES = ("x", "y", "z")
 HEADING_PARAMS = ("yaw", "yaw_rate")  # every kind but file takes them
-_PARAMETRIC = {cls.kind: cls for cls in (RampTrajectory, SpiralTrajectory)}
+_PARAMETRIC = {cls.kind: cls for cls in (RampTrajectory, SpiralTrajectory, ExciteTrajectory)}
+LIST_PARAMS = ("axes",)  # a value that may hold commas: axes=roll,pitch
 
 
 def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) -> Trajectory:
@@ -58,6 +60,8 @@ def parse_trajectory(spec: str, start_ned_m: Iterable[float] = (0.0, 0.0, 0.0)) 
         else text
         for name, text in params.items()
     }
+    if cls is ExciteTrajectory:  # a hold: its start point is the point held
+        return cls(point_ned_m=start, heading=heading, **values)
     return cls(start_ned_m=start, heading=heading, **values)
 
 
@@ -73,13 +77,18 @@ def _parse_file(rest: str) -> Trajectory:
 
 def _split_params(kind: str, rest: str) -> dict[str, str]:
     params: dict[str, str] = {}
+    last = None
     for item in rest.split(",") if rest.strip() else []:
+        if last in LIST_PARAMS and "=" not in item and item.strip():
+            params[last] += "," + item.strip()  # axes=roll,pitch: the list goes on
+            continue
         name, sep, text = (part.strip() for part in item.partition("="))
         if not sep or not name or not text:
             raise TrajectoryError(f"{kind}: expected NAME=VALUE, got {item.strip()!r}")
         if name in params:
             raise TrajectoryError(f"{kind}: parameter {name!r} given twice")
         params[name] = text
+        last = name
     return params
 
 
@@ -98,10 +107,11 @@ def _usage(kind: str, cls: type) -> str:
 
 def _parameter_help(cls: type) -> str:
     lines = []
+    width = max(8, *(len(f.metadata["param"]) for f in param_fields(cls)))
     for f in param_fields(cls):
         unit = f" {f.metadata['unit']}" if f.metadata["unit"] else ""
         lines.append(
-            f"      {f.metadata['param']:<8} {f.metadata['help']} (default {f.default}{unit})"
+            f"      {f.metadata['param']:<{width}} {f.metadata['help']} (default {f.default}{unit})"
         )
     return "\n".join(lines)
 
@@ -119,6 +129,12 @@ TRAJECTORY_HELP = "\n".join(
         "      the paper's descending spiral (Fig. 3): a circle through the start point,",
         "      centre `radius` south of it, speed ramped in smoothly from hover",
         _parameter_help(SpiralTrajectory),
+        _usage("excite", ExciteTrajectory),
+        "      hover at the start point, position loop closed, with a seeded multisine",
+        f"      ({BAND_HZ[0]:g}-{BAND_HZ[1]:g} Hz) added to the attitude setpoints: the flight",
+        "      `quadpilot identify` fits (attitude interface only; faded in and out over",
+        f"      {FADE_S:g} s, the sum clipped to the design's input limits)",
+        _parameter_help(ExciteTrajectory),
         "  file:PATH.csv  (or file:path=PATH.csv)",
         f"      CSV with header '{','.join(HEADER)}' (s, m NED), t >= 0 strictly increasing,",
         "      at least 2 rows; linearly interpolated, last point held after the end",
@@ -128,5 +144,6 @@ TRAJECTORY_HELP = "\n".join(
         "      yaw_rate turn at this rate in deg/s, from the start heading (or from yaw)",
         "examples: spiral   spiral:radius=1,period=20,descent=0.05   ramp:vx=0.1,vy=0,vz=0",
         "          hold:z=-1,yaw=90   hold:yaw_rate=30   spiral:yaw=path",
+        "          excite   excite:axes=roll,pitch,amplitude=2,duration=60",
     ]
 )
