@@ -63,6 +63,10 @@ def _sitl_on(clock: str):
     return start
 
 
+# ``realtime_sitl`` for a fixture of wider scope (one flight read by several tests).
+start_realtime_sitl = _sitl_on("realtime")
+
+
 @pytest.fixture
 def lockstep_sitl():
     """``with lockstep_sitl(personality="generic", **params) as (server, client, url)``:
@@ -75,4 +79,4 @@ def lockstep_sitl():
 def realtime_sitl():
     """As ``lockstep_sitl``, on the wall clock: start-up races, lost packets and timing
     jitter are real."""
-    return _sitl_on("realtime")
+    return start_realtime_sitl
