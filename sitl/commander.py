@@ -68,6 +68,10 @@ class Commander:
     data_stream_groups = DATA_STREAM_GROUPS  # REQUEST_DATA_STREAM (empty: ignored, as PX4)
     mode_ack_count = 1  # COMMAND_ACKs sent for one DO_SET_MODE
     set_mode_ack_command = M.MAVLINK_MSG_ID_SET_MODE  # COMMAND_ACK.command answering SET_MODE
+    # SYS_STATUS health bits set though nothing is present: ArduPilot's "no fence breach"
+    # (GCS_Common.cpp update_sensor_status_flags: health unless sys_status_failed); a
+    # GCS reads a clear GEOFENCE health bit as a breach.
+    healthy_when_absent = M.MAV_SYS_STATUS_GEOFENCE
 
     def __init__(self, personality, vehicle, params, nav):
         self.boot_s = 0.0  # simulated time of the boot this commander runs in
@@ -190,7 +194,7 @@ class Commander:
         enabled |= M.MAV_SYS_STATUS_PREARM_CHECK
         if v.armed and v.mode.needs_position:
             present, enabled = present | _XY, enabled | _XY
-        health = _ALWAYS_HEALTHY | (enabled & (_CONTROL | _XY))
+        health = _ALWAYS_HEALTHY | self.healthy_when_absent | (enabled & (_CONTROL | _XY))
         if self.nav.position_fault(t_s) is None:
             health |= present & _VISION
         if self.prearm_fault(t_s) is None:

@@ -53,6 +53,7 @@ def flight(tmp_path_factory):
             if proc.poll() is None:
                 proc.kill()
                 proc.communicate()
+    assert out.exists(), f"the MAVSDK script wrote no record:\n{log[-3000:]}"
     record = json.loads(out.read_text())
     assert record["error"] is None, f"{record['error']}\n{log[-3000:]}"
     samples = record["samples"]

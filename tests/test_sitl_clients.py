@@ -127,6 +127,21 @@ def test_sys_status_health_bits_mean_what_they_say():
     assert no_vision.voltage_battery != 65535 and 0 <= no_vision.battery_remaining <= 100
 
 
+@pytest.mark.parametrize("personality, fence_healthy", [
+    ("generic", True), ("ardupilot", True), ("px4", False)])  # fmt: skip
+def test_no_fence_is_no_fence_breach_where_the_stack_says_so(personality, fence_healthy):
+    """ArduPilot sets GEOFENCE healthy unless the fence failed (a clear bit reads as a
+    breach in a GCS); PX4's SYS_STATUS has no geofence bit at all."""
+    fence = M.MAV_SYS_STATUS_GEOFENCE
+    with running_sitl(_config(start="ground", personality=personality)) as (_, client):
+        set_rates(client, {M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_SYS_STATUS: 10.0})
+        msgs = fly_lockstep(client, _level, 0.5)
+    status = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
+    assert not status.onboard_control_sensors_present & fence
+    assert not status.onboard_control_sensors_enabled & fence
+    assert bool(status.onboard_control_sensors_health & fence) == fence_healthy
+
+
 def test_long_statustext_is_chunked_and_the_force_value_is_not_printed():
     with running_sitl(_config(start="hover", start_ned_m=(0, 0, -1))) as (server, client):
         client.arm()

@@ -159,6 +159,9 @@ class Px4Commander(Commander):
     data_stream_groups = {}  # PX4 does not implement REQUEST_DATA_STREAM
     mode_ack_count = 2
     set_mode_ack_command = M.MAV_CMD_DO_SET_MODE
+    # SYS_STATUS.hpp reports its health components only, no geofence: MAVProxy, whose
+    # fence module reads a clear health bit as a breach, says "fence breach" to PX4 too.
+    healthy_when_absent = 0
 
     def __init__(self, personality, vehicle, params, nav):
         super().__init__(personality, vehicle, params, nav)
