@@ -124,6 +124,10 @@ class Commander:
         """MAV_CMD_NAV_LAND: land where it is."""
         return self.set_mode(self.personality.mode_for("land"), t_s)
 
+    def takeoff(self, t_s: float, climb_to_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF to ``climb_to_m`` above the ground: the SITL flies none."""
+        return M.MAV_RESULT_UNSUPPORTED
+
     def force_value(self, param2: float) -> bool:
         return param2 == FORCE_DISARM_MAGIC
 

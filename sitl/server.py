@@ -645,6 +645,7 @@ class SitlServer:
                 p[0], self.personality.do_set_mode_custom_mode(p), source_component
             ),
             M.MAV_CMD_NAV_LAND: lambda p: self.commander.land(self.t_s),
+            M.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             M.MAV_CMD_REQUEST_MESSAGE: lambda p: self._cmd_request_message(p, followup),
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda p: self._cmd_capabilities(followup),
@@ -670,6 +671,10 @@ class SitlServer:
         if p[0] == 0.0:
             return self.commander.disarm(self.t_s, force)
         raise BadCommand(f"arm param1 = {p[0]:g}: expected 0 or 1")
+
+    def _cmd_takeoff(self, p) -> int:
+        need_finite(p[6:7])
+        return self.commander.takeoff(self.t_s, p[6])
 
     def _set_mode(self, base_mode, custom_mode, source_component: int) -> int:
         need_finite((base_mode, custom_mode))

@@ -93,6 +93,7 @@ class Vehicle:
         self.origin: tuple[int, int, int] | None = None  # EKF origin (lat, lon degE7, alt mm)
         self._hold_z_m = float(self.x[S.Z])  # altitude reference, NED m
         self._hold_t_s = 0.0  # when it was last moved
+        self._takeoff: tuple[float, float] | None = None  # (target Z NED m, climb m/s)
         self._stop_u = plant.direct.pilot_commands(np.zeros(S.N_ROTORS))
         self.fc = FlightController(plant)
         # ("direct", pilot commands) or ("fc", the flight controller's setpoint).
@@ -118,6 +119,7 @@ class Vehicle:
             raise Refused(self.personality.texts.disarm_refused)
         self.armed = False
         self.setpoint = None
+        self._takeoff = None
         self._say("info" if self.on_ground else "warning", self.personality.texts.disarmed)
 
     def set_mode(self, mode: Mode, t_s: float) -> None:
@@ -128,6 +130,12 @@ class Vehicle:
                 self._check_prestream(t_s)
             self._enter(mode, t_s)
             self._say("info", self.personality.texts.mode)
+
+    def take_off(self, climb_to_m: float, climb_m_s: float, t_s: float) -> None:
+        """Climb ``climb_to_m`` at ``climb_m_s`` in the offboard mode and hold there, until
+        a setpoint, a mode change or the disarm (the commander checks it may)."""
+        self._hold_z_m, self._hold_t_s = float(self.x[S.Z]), t_s
+        self._takeoff = (float(self.x[S.Z]) - climb_to_m, climb_m_s)
 
     def _say(self, severity: str, template: str | None) -> None:
         if template is not None:
@@ -184,6 +192,7 @@ class Vehicle:
 
     def _enter(self, mode: Mode, t_s: float) -> None:
         self.mode = mode
+        self._takeoff = None
         self._failsafe_since_s = None
         self._loss = None
         self._stale = False
@@ -205,6 +214,8 @@ class Vehicle:
             return "direct", self._stop_u  # spooling up: no thrust yet
         behaviour = self.mode.behaviour
         if behaviour == "offboard":
+            if self._takeoff is not None and self.setpoint is None:  # no setpoint timeout
+                return "fc", self._level(self._climb_to(*self._takeoff, t_s))
             timeout_s = self.params[self.personality.setpoint_timeout_param]
             if not self._stale and t_s - self._alive_since_s > timeout_s:
                 self._lose_setpoints(timeout_s, t_s)
@@ -280,6 +291,12 @@ class Vehicle:
         self._hold_t_s = t_s
         z_err = z - self._hold_z_m
         return HOLD_ALT_GAIN_1_S2 * z_err + HOLD_VEL_GAIN_1_S * (self.velocity_ned()[2] + climb_m_s)
+
+    def _climb_to(self, target_z_m: float, climb_m_s: float, t_s: float) -> float:
+        """Upward acceleration to climb at ``climb_m_s`` to ``target_z_m`` (NED), then hold."""
+        accel = self._track_climb(climb_m_s if self._hold_z_m > target_z_m else 0.0, t_s)
+        self._hold_z_m = max(self._hold_z_m, target_z_m)
+        return accel
 
     def _thrust_for(self, climb_accel_m_s2: float) -> float:
         """Normalized thrust for an upward acceleration at the current tilt."""

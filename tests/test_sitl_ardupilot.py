@@ -363,3 +363,27 @@ def test_armed_mode_change_to_guided_needs_a_position_which_needs_the_origin():
     assert refused.result == M.MAV_RESULT_FAILED
     assert "Mode change to GUIDED failed: requires position" in statustexts(seen)
     assert accepted.result == M.MAV_RESULT_ACCEPTED
+
+
+def test_guided_takeoff_climbs_to_param7_holds_and_is_refused_where_copter_refuses(
+    realtime_sitl,
+):
+    """MAV_CMD_NAV_TAKEOFF (Mode::do_user_takeoff): FAILED disarmed and in the air; armed
+    on the ground in GUIDED it climbs param7 metres and holds with no attitude target."""
+    from conftest import ARDUPILOT_VISION
+
+    takeoff_m, bound_s = 2.0, 30.0
+    with realtime_sitl("ardupilot", on_ground=True, **ARDUPILOT_VISION) as (_, client, _url):
+        set_rates(client, {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0})
+        client.send(M.MAVLink_set_gps_global_origin_message(1, *ORIGIN, 0))
+        takeoff = (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_m)
+        assert client.command(*takeoff).result == M.MAV_RESULT_FAILED  # disarmed
+        assert client.set_mode(GUIDED).result == M.MAV_RESULT_ACCEPTED
+        client.wait("LOCAL_POSITION_NED", bound_s)  # the EKF has the vision position
+        assert client.arm().result == M.MAV_RESULT_ACCEPTED
+        assert client.command(*takeoff).result == M.MAV_RESULT_ACCEPTED
+        client.wait("LOCAL_POSITION_NED", bound_s, where=lambda m: m.z < -takeoff_m + 0.1)
+        held = [client.wait("LOCAL_POSITION_NED", bound_s) for _ in range(30)]  # 3 s
+        assert client.command(*takeoff).result == M.MAV_RESULT_FAILED  # not landed
+    assert all(abs(m.z + takeoff_m) < 0.15 for m in held)
+    assert all(abs(m.vz) < 0.3 for m in held[10:])

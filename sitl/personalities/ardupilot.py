@@ -57,6 +57,10 @@ each rule:
   some body-rate bits fall back to guided's default (level, climb 0), and
   SET_ACTUATOR_CONTROL_TARGET is no guided setpoint; after GUID_TIMEOUT it
   levels at the current yaw and holds climb rate 0, staying in the mode;
+* MAV_CMD_NAV_TAKEOFF (GCS_MAVLINK_Copter::handle_command_nav_takeoff,
+  Mode::do_user_takeoff): FAILED unless armed, landed and in GUIDED, param7
+  metres up; it climbs at WPNAV_SPEED_UP and holds there (no GUID_TIMEOUT
+  while no attitude target comes);
 * position: the SITL has no GPS, so only with external navigation configured
   (VISO_TYPE != 0, EK3_SRC1_POSXY 6, EK3_SRC1_POSZ 1 or 6, EK3_SRC1_VELXY/VELZ
   0 or 6) and an origin set by SET_GPS_GLOBAL_ORIGIN, with fresh vision data.
@@ -213,6 +217,18 @@ class ArduPilotCommander(Commander):
             self.say("warning", f"Mode change to {mode.name} failed: requires position")
             return self.refused
         return super().set_mode(mode, t_s, source_component)
+
+    def takeoff(self, t_s: float, climb_to_m: float) -> int:
+        """Mode::do_user_takeoff: armed, landed, a mode with a user take-off, upwards; it
+        climbs at WPNAV_SPEED_UP.  GUIDED only: LOITER's take-off is not emulated."""
+        v = self.vehicle
+        if v.mode.name == "LOITER":
+            self.say("warning", "SITL: take-off in LOITER not emulated")
+            return self.refused
+        if not (v.armed and v.on_ground and v.mode.name == "GUIDED" and climb_to_m > 0.0):
+            return self.refused
+        v.take_off(climb_to_m, self.params["WPNAV_SPEED_UP"] * _CM, t_s)
+        return M.MAV_RESULT_ACCEPTED
 
     def unknown_mode(self, custom: int) -> int:
         name = NOT_EMULATED.get(custom)

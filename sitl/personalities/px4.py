@@ -248,6 +248,10 @@ class Px4Commander(Commander):
             return self.refused
         return M.MAV_RESULT_ACCEPTED  # a main mode PX4 does not know: nothing changes
 
+    def takeoff(self, t_s: float, climb_to_m: float) -> int:
+        """Commander.cpp: NAV_TAKEOFF switches to AUTO.TAKEOFF, which is not emulated."""
+        return self.unknown_mode(custom_mode(MAIN_AUTO, SUB_TAKEOFF))
+
     def land(self, t_s: float) -> int:
         result = self.set_mode(self.personality.mode_by_name("AUTO.LAND"), t_s)
         if result == M.MAV_RESULT_ACCEPTED:
