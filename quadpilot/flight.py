@@ -124,7 +124,9 @@ def fly(
                 on_preflight(checks)
             if not all_passed(checks) and not force:
                 raise PreflightFailed(checks)
-        loop = FlightLoop(link, autopilot, config, csv_path=csv_path, on_tick=on_tick)
+        name = trajectory if isinstance(trajectory, str) else trajectory.kind
+        loop = FlightLoop(link, autopilot, config, csv_path=csv_path, on_tick=on_tick,
+                          trajectory_name=name)  # fmt: skip
         try:
             loop.start()
             loop.run_trajectory(duration_s)

@@ -71,6 +71,15 @@ class FlightData:
         return np.column_stack([self.columns[f"{prefix}{n}"] for n in names])
 
     @property
+    def measured(self) -> np.ndarray:
+        """The ticks the metrics measure: tracked, and on the trajectory where the log says
+        (not the take-off's climb nor the landing's descent)."""
+        keep = self.state == TRACKING
+        if self.phase is not None:
+            keep &= self.phase == TRAJECTORY
+        return keep
+
+    @property
     def metrics_source(self) -> str:
         """TRUTH if the log has the simulator's state for every measured name on every
         tracked tick, else VISION."""
@@ -83,9 +92,7 @@ class FlightData:
 
     def metrics(self, settle_s: float = DEFAULT_SETTLE_S) -> TrackingMetrics:
         """Metrics over the tracked ticks, from ``metrics_source`` (module docstring)."""
-        keep = self.state == TRACKING
-        if self.phase is not None:
-            keep &= self.phase == TRAJECTORY
+        keep = self.measured
         if not keep.any():
             raise FlightLogError("no ticks in the tracking state: nothing to measure")
         flown = "truth_" if self.metrics_source == TRUTH else "meas_"

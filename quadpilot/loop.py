@@ -130,6 +130,7 @@ class FlightLoop:
         csv_path: str | None = None,
         on_tick: Callable[[FlightLoop], None] | None = None,
         adapter: SetpointAdapter | None = None,
+        trajectory_name: str = "",
     ):
         self.link, self.autopilot, self.config = link, autopilot, config
         gains = autopilot.gains
@@ -156,8 +157,10 @@ class FlightLoop:
         self._latest: list = []
         self.meta = {
             "interface": gains.interface, "input_names": list(gains.input_names),
+            "input_units": list(gains.input_units),
             "trim_u": gains.trim_u.tolist(), "input_limits": gains.servo.input_limits.tolist(),
             "dt_s": gains.dt_s, "n_integrators": gains.n_integrators,
+            "design": gains.provenance.design_name, "trajectory": trajectory_name,
         }  # fmt: skip
         self._temporary = csv_path is None
         if self._temporary:
