@@ -1,10 +1,20 @@
 """Ground stations people use, against the personalities: MAVProxy, driven on its stdin.
 
 MAVProxy reads each personality's HEARTBEAT and shows the stack's mode names,
-fetches every parameter, sets one, changes modes and is answered or refused as
-the real stack would answer it.  Each step waits for MAVProxy's own output line.
+fetches every parameter, sets one, changes modes, arms, takes off and lands,
+and is answered or refused as the real stack would answer it; it also watches a
+``quadpilot fly`` flight as a second client without disturbing it.  Each step
+waits for MAVProxy's own output line.
+
+PX4 and MAVProxy: ``mode LAND`` fails inside MAVProxy ("required argument is
+not a float": pymavlink's PX4 mode map holds (base, main, sub) tuples, which
+MAVProxy's mode command passes on as one number), against a real PX4 as well;
+``long DO_SET_MODE 1 4 6`` (main mode AUTO 4, sub mode LAND 6, as PX4's
+DO_SET_MODE reads them) is the way that works.
 """
 
+import json
+import os
 import queue
 import re
 import shutil
@@ -15,23 +25,34 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ARDUPILOT_VISION, PX4_READY
+from sitl_process import sitl_process
+from test_realtime_flights import STEADY_RMS_MAX_M, _fly_args, _param_args, _quadpilot
+
+from sitl.wire import mavlink as M
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
 pytestmark = pytest.mark.skipif(
     not Path(MAVPROXY).exists(), reason="MAVProxy is not installed (pip install '.[test]')"
 )
 WAIT_S = 60.0  # generous: MAVProxy loads ~30 modules on a loaded 2-core machine
+ORIGIN = (473977420, 85455940, 488000)  # degE7, degE7, mm AMSL
+TAKEOFF_M = 2.0
+WATCH_MODULES = "param"  # see the test's docstring
 
 
 class MavProxy:
     """mavproxy.py as a child: send a command line, wait for a line matching a pattern."""
 
-    def __init__(self, url: str, tmp_path: Path):
+    def __init__(self, url: str, tmp_path: Path, modules: str | None = None, nice: int = 0):
+        """``modules``: MAVProxy's --default-modules (None: all of its defaults); ``nice``:
+        its scheduling priority lowered by this much."""
+        extra = [] if modules is None else [f"--default-modules={modules}"]
         self.proc = subprocess.Popen(
             [sys.executable, MAVPROXY, f"--master={url}", "--source-system=255", "--no-state",
-             f"--state-basedir={tmp_path}", "--logfile", str(tmp_path / "mav.tlog")],
+             f"--state-basedir={tmp_path}", "--logfile", str(tmp_path / "mav.tlog"), *extra],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            cwd=tmp_path,
+            cwd=tmp_path, preexec_fn=(lambda: os.nice(nice)) if nice else None,
         )  # fmt: skip
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
@@ -60,6 +81,20 @@ class MavProxy:
         tail = "\n".join(self.seen[-40:])
         raise AssertionError(f"MAVProxy never printed /{pattern}/; its last lines:\n{tail}")
 
+    def expect_all(self, patterns: list[str], timeout_s: float = WAIT_S) -> None:
+        """Each pattern in some line, in any order (also in lines already seen)."""
+        missing = [p for p in patterns if not any(re.search(p, line) for line in self.seen)]
+        deadline = time.monotonic() + timeout_s
+        while missing:
+            rest = max(0.0, deadline - time.monotonic())
+            line = self.expect("|".join(f"(?:{p})" for p in missing), rest).string
+            missing = [p for p in missing if not re.search(p, line)]
+
+    def relative_alt_m(self) -> float:
+        """The height MAVProxy last received (GLOBAL_POSITION_INT.relative_alt)."""
+        self.send("status GLOBAL_POSITION_INT")
+        return int(self.expect(r"GLOBAL_POSITION_INT \{.*relative_alt : (-?\d+)").group(1)) * 1e-3
+
     def param_becomes(self, name: str, value: float, timeout_s: float = WAIT_S) -> None:
         """``param show`` until MAVProxy's copy (updated by the vehicle's PARAM_VALUE) is
         ``value``: a set is answered asynchronously."""
@@ -73,9 +108,10 @@ class MavProxy:
         raise AssertionError(f"{name} stayed {shown}, never {value}")
 
     def close(self) -> None:
+        """End of its input ends MAVProxy ("exit" only with ``requireexit`` set)."""
         if self.proc.poll() is None:
             try:
-                self.send("exit")
+                self.proc.stdin.close()
                 self.proc.wait(WAIT_S)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
@@ -87,8 +123,10 @@ def _mavproxy(server, tmp_path):
     return MavProxy(f"udpout:{host}:{port}", tmp_path)
 
 
-def test_mavproxy_on_ardupilot(realtime_sitl, tmp_path):
-    with realtime_sitl("ardupilot") as (server, _client, _url):
+def test_mavproxy_on_ardupilot_refuses_without_position_then_takes_off_and_lands(
+    realtime_sitl, tmp_path
+):
+    with realtime_sitl("ardupilot", on_ground=True, **ARDUPILOT_VISION) as (server, client, _):
         n_params = len(server.personality.params)
         mp = _mavproxy(server, tmp_path)
         try:
@@ -100,22 +138,34 @@ def test_mavproxy_on_ardupilot(realtime_sitl, tmp_path):
             mp.param_becomes("FS_EKF_THRESH", 0.9)
             mp.send("mode GUIDED")
             mp.expect(r"Mode GUIDED")
-            # no position estimate (no vision source, no origin): ArduPilot's refusal
+            # vision but no origin yet: no position estimate, ArduPilot's refusal
             mp.send("arm throttle")
             mp.expect(r"Need Position Estimate")
             mp.expect(r"COMPONENT_ARM_DISARM: FAILED")
             mp.send("status SYS_STATUS")
             mp.expect(r"SYS_STATUS \{onboard_control_sensors_present : \d+")
+            client.send(M.MAVLink_set_gps_global_origin_message(1, *ORIGIN, 0))
+            mp.expect(r"EKF3 IMU0 is using external nav data")
+            mp.send("arm throttle")
+            mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
+            mp.send(f"takeoff {TAKEOFF_M:g}")
+            mp.expect(r"NAV_TAKEOFF: ACCEPTED")
+            deadline = time.monotonic() + WAIT_S
+            while (height_m := mp.relative_alt_m()) < TAKEOFF_M - 0.2:
+                assert time.monotonic() < deadline, f"climbed only to {height_m} m"
+                time.sleep(0.5)
+            assert height_m < TAKEOFF_M + 0.3
             mp.send("mode LAND")
             mp.expect(r"Mode LAND")
+            mp.expect(r"DISARMED")  # ArduCopter disarms 2 s after touching down in LAND
+            assert abs(mp.relative_alt_m()) < 0.2
         finally:
             mp.close()
-        assert not any("Traceback" in line for line in mp.seen)
+    assert not any("Traceback" in line for line in mp.seen)
+    assert not any("fence breach" in line for line in mp.seen)  # no fence: no breach
 
 
-def test_mavproxy_on_px4(realtime_sitl, tmp_path):
-    from conftest import PX4_READY
-
+def test_mavproxy_on_px4_refuses_arming_without_global_position_and_lands(realtime_sitl, tmp_path):
     with realtime_sitl("px4", **PX4_READY) as (server, _client, _url):
         n_params = len(server.personality.params)
         mp = _mavproxy(server, tmp_path)
@@ -132,6 +182,37 @@ def test_mavproxy_on_px4(realtime_sitl, tmp_path):
             mp.send("arm throttle")
             mp.expect(r"Arming denied: Resolve system health failures first")
             mp.expect(r"COMPONENT_ARM_DISARM: TEMPORARILY_REJECTED")
+            mp.send("long DO_SET_MODE 1 4 6")  # see the module docstring
+            mp.expect(r"Mode LAND")
         finally:
             mp.close()
         assert not any("Traceback" in line for line in mp.seen)
+
+
+def test_mavproxy_watches_a_quadpilot_flight_without_disturbing_it(tmp_path):
+    """A second client that only watches: the flight tracks as well as alone (the bound
+    of test_realtime_flights' hold) and MAVProxy sees the arming, OFFBOARD and the disarm.
+
+    MAVProxy runs with its link and parameter modules (it fetches every parameter,
+    requests data streams and beats its HEARTBEAT) at a lower priority: a ground
+    station is another computer.  With its wp, ftp and fence modules too (a
+    GET_HOME_POSITION every 2 s, MAVFTP, mission lists) the flight lost ATTITUDE or
+    vision for 0.5-3 s in 6 of 9 runs, while the SITL kept sending ATTITUDE (measured
+    in one of them): open, not asserted here.
+    """
+    with sitl_process(tmp_path / "sitl.log", "--personality", "px4",
+                      *_param_args("px4")) as (_, url):  # fmt: skip
+        mp = MavProxy(url, tmp_path, modules=WATCH_MODULES, nice=10)
+        try:
+            mp.expect(r"Detected vehicle 1:1")
+            mp.expect(r"Received \d+ parameters")
+            flight = _quadpilot("fly", *_fly_args("px4", url), "--trajectory", "hold:z=-1",
+                                "--duration", "8", "--json")  # fmt: skip
+            mp.expect_all([r"\bARMED", r"Mode OFFBOARD", r"DISARMED"])
+        finally:
+            mp.close()
+    assert flight.returncode == 0, flight.stderr
+    m = json.loads(flight.stdout)
+    assert [tr["new"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
+    assert m["steady_max_error_m"] <= STEADY_RMS_MAX_M
+    assert not any("Traceback" in line for line in mp.seen)
