@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -276,12 +277,18 @@ def _array(name, values, *, ndim=None, shape=None, rows=None, allow_inf=False) -
     return a
 
 
-def format_table(metrics_by_name: dict[str, TrackingMetrics]) -> str:
-    """Plain-text table: one row per metric, one column per run (e.g. "0int", "1int", "2int")."""
+def format_table(
+    metrics_by_name: dict[str, TrackingMetrics], input_units: Sequence[str] | None = None
+) -> str:
+    """Plain-text table: one row per metric, one column per run (e.g. "0int", "1int", "2int");
+    with ``input_units`` the max_input row names the unit of each of its values."""
     names = list(metrics_by_name)
     rows = [["metric", *names]]
     for f in dataclasses.fields(TrackingMetrics):
-        rows.append([f.name, *(_cell(getattr(metrics_by_name[n], f.name)) for n in names)])
+        label = f.name
+        if f.name == "max_input" and input_units:
+            label = f"{f.name} ({' '.join(input_units)})"
+        rows.append([label, *(_cell(getattr(metrics_by_name[n], f.name)) for n in names)])
     widths = [max(len(row[j]) for row in rows) for j in range(len(names) + 1)]
     lines = [_table_row(row, widths) for row in rows]
     lines.insert(1, _table_row(["-" * w for w in widths], widths))

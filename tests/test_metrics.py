@@ -298,6 +298,18 @@ def test_table_shows_every_metric_every_run_and_millimetre_differences():
     assert row == ["steady_samples", "500", "500", "0"]
 
 
+def test_table_names_the_units_of_max_input_when_given():
+    t = np.arange(0.0, 10.0, 0.01)
+    m = tracking_metrics(t, *run_with_error(np.full(len(t), 0.0083)))
+    units = ["rad", "rad", "rad/s", "1"]
+    row = next(line for line in format_table({"a": m}, units).splitlines()
+               if line.startswith("max_input"))  # fmt: skip
+    assert row.startswith("max_input (rad rad rad/s 1)")
+    plain = next(line for line in format_table({"a": m}).splitlines()
+                 if line.startswith("max_input"))  # fmt: skip
+    assert plain.split()[0] == "max_input" and "(" not in plain
+
+
 @pytest.mark.parametrize(
     "change, named",
     [

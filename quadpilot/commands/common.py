@@ -238,10 +238,11 @@ def configure_logging(level: str) -> None:
         logging.getLogger(name).setLevel(level.upper())
 
 
-def print_metrics(name: str, metrics, as_json: bool, transitions=(), counters=None) -> None:
+def print_metrics(name: str, metrics, as_json: bool, transitions=(), counters=None,
+                  input_units=None) -> None:  # fmt: skip
     """The metrics table (and the flight's state transitions, and the nonzero
     ``counters``: name -> count), or exactly one JSON object (with both, when given;
-    ``metrics`` None: a flight with none to show)."""
+    ``metrics`` None: a flight with none to show); ``input_units`` label max_input."""
     from quadpilot.metrics import format_table
 
     if as_json:
@@ -255,7 +256,7 @@ def print_metrics(name: str, metrics, as_json: bool, transitions=(), counters=No
         sys.stdout.write("\n")
         return
     if metrics is not None:
-        print(format_table({name: metrics}))
+        print(format_table({name: metrics}, input_units))
     for tr in transitions:
         print(f"  t = {tr.t_s:6.2f} s  {tr.old} -> {tr.new}: {tr.reason}")
     if counters:

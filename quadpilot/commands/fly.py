@@ -114,7 +114,8 @@ def report(result, args, name: str, from_ground: bool = False) -> int:
         print(f"flight did not track its trajectory ({exc}): {result.end_reason}",
               file=sys.stderr)  # fmt: skip
         return 1
-    print_metrics(name, metrics, args.json, result.transitions, result.counters)
+    print_metrics(name, metrics, args.json, result.transitions, result.counters,
+                  result.record.meta.get("input_units"))  # fmt: skip
     if not result.tracked_to_end:
         print(f"flight did not track to its end: {result.end_reason}", file=sys.stderr)
         return 1

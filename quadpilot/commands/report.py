@@ -28,7 +28,7 @@ def run(args) -> int:
     out = output_dir(args.out or os.path.dirname(os.path.abspath(args.log)), "--out")
     paths = write_plots(data, out)
     name = f"{data.meta.get('interface', '?')} {data.meta.get('n_integrators', '?')}-int"
-    print_metrics(name, metrics, args.json)
+    print_metrics(name, metrics, args.json, input_units=data.meta.get("input_units"))
     if not args.json:
         for path in paths:
             print(f"wrote {path}")

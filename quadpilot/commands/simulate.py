@@ -97,7 +97,8 @@ def run(args) -> int:
     )  # fmt: skip
     name = f"{args.interface} {args.integrators}-int"
     try:
-        print_metrics(name, record.metrics(settle_s=args.settle), args.json)
+        print_metrics(name, record.metrics(settle_s=args.settle), args.json,
+                      input_units=gains.input_units)  # fmt: skip
     except MetricsError:  # an early end (lost in the take-off) may leave nothing to rate
         if record.tracked_to_end:
             raise
