@@ -29,6 +29,7 @@ from conftest import ARDUPILOT_VISION, PX4_READY
 from sitl_process import sitl_process
 from test_realtime_flights import STEADY_RMS_MAX_M, _fly_args, _param_args, _quadpilot
 
+from quadpilot.model import state as S
 from sitl.wire import mavlink as M
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
@@ -90,11 +91,6 @@ class MavProxy:
             line = self.expect("|".join(f"(?:{p})" for p in missing), rest).string
             missing = [p for p in missing if not re.search(p, line)]
 
-    def relative_alt_m(self) -> float:
-        """The height MAVProxy last received (GLOBAL_POSITION_INT.relative_alt)."""
-        self.send("status GLOBAL_POSITION_INT")
-        return int(self.expect(r"GLOBAL_POSITION_INT \{.*relative_alt : (-?\d+)").group(1)) * 1e-3
-
     def param_becomes(self, name: str, value: float, timeout_s: float = WAIT_S) -> None:
         """``param show`` until MAVProxy's copy (updated by the vehicle's PARAM_VALUE) is
         ``value``: a set is answered asynchronously."""
@@ -116,6 +112,11 @@ class MavProxy:
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
                 self.proc.wait(WAIT_S)
+
+
+def _height_m(server) -> float:
+    """The SITL vehicle's true height above the ground (the flight MAVProxy commanded)."""
+    return -float(server.vehicle.x[S.Z])
 
 
 def _mavproxy(server, tmp_path):
@@ -151,14 +152,15 @@ def test_mavproxy_on_ardupilot_refuses_without_position_then_takes_off_and_lands
             mp.send(f"takeoff {TAKEOFF_M:g}")
             mp.expect(r"NAV_TAKEOFF: ACCEPTED")
             deadline = time.monotonic() + WAIT_S
-            while (height_m := mp.relative_alt_m()) < TAKEOFF_M - 0.2:
+            while (height_m := _height_m(server)) < TAKEOFF_M - 0.2:
                 assert time.monotonic() < deadline, f"climbed only to {height_m} m"
-                time.sleep(0.5)
-            assert height_m < TAKEOFF_M + 0.3
+                time.sleep(0.2)
+            time.sleep(2.0)  # holding there
+            assert abs(_height_m(server) - TAKEOFF_M) < 0.3
             mp.send("mode LAND")
             mp.expect(r"Mode LAND")
             mp.expect(r"DISARMED")  # ArduCopter disarms 2 s after touching down in LAND
-            assert abs(mp.relative_alt_m()) < 0.2
+            assert abs(_height_m(server)) < 0.05
         finally:
             mp.close()
     assert not any("Traceback" in line for line in mp.seen)
@@ -197,8 +199,9 @@ def test_mavproxy_watches_a_quadpilot_flight_without_disturbing_it(tmp_path):
     requests data streams and beats its HEARTBEAT) at a lower priority: a ground
     station is another computer.  With its wp, ftp and fence modules too (a
     GET_HOME_POSITION every 2 s, MAVFTP, mission lists) the flight lost ATTITUDE or
-    vision for 0.5-3 s in 6 of 9 runs, while the SITL kept sending ATTITUDE (measured
-    in one of them): open, not asserted here.
+    vision for 0.5-3 s in 6 of 9 runs on this loaded machine, the SITL sending ATTITUDE
+    throughout (measured once); px4 flights without a watcher lost it too at a load of
+    9: the cause is open.
     """
     with sitl_process(tmp_path / "sitl.log", "--personality", "px4",
                       *_param_args("px4")) as (_, url):  # fmt: skip
