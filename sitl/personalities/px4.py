@@ -159,6 +159,9 @@ class Px4Commander(Commander):
     data_stream_groups = {}  # PX4 does not implement REQUEST_DATA_STREAM
     mode_ack_count = 2
     set_mode_ack_command = M.MAV_CMD_DO_SET_MODE
+    # SYS_STATUS.hpp reports its health components only, no geofence: MAVProxy, whose
+    # fence module reads a clear health bit as a breach, says "fence breach" to PX4 too.
+    healthy_when_absent = 0
 
     def __init__(self, personality, vehicle, params, nav):
         super().__init__(personality, vehicle, params, nav)
@@ -244,6 +247,10 @@ class Px4Commander(Commander):
             self.say("critical", "Unsupported auto mode")
             return self.refused
         return M.MAV_RESULT_ACCEPTED  # a main mode PX4 does not know: nothing changes
+
+    def takeoff(self, t_s: float, climb_to_m: float) -> int:
+        """Commander.cpp: NAV_TAKEOFF switches to AUTO.TAKEOFF, which is not emulated."""
+        return self.unknown_mode(custom_mode(MAIN_AUTO, SUB_TAKEOFF))
 
     def land(self, t_s: float) -> int:
         result = self.set_mode(self.personality.mode_by_name("AUTO.LAND"), t_s)
