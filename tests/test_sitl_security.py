@@ -48,6 +48,8 @@ IDENTICAL_M = 1e-12
 LAND, OFFBOARD = 3, 1  # the generic personality's custom modes
 FOREIGN = 42
 ANSWER_WAIT_S = 5.0
+START_BOUND_S = 120.0  # the SITL process up (a loaded machine compiles slowly)
+STOP_BOUND_S = 30.0  # ... and down after SIGINT
 VISION_AT_LOOP_RATE = {"SR_VPOS_HZ": 100.0, "SR_ODOM_HZ": 100.0}
 RECORD_COLUMNS = ("t_s", "meas_X", "meas_Y", "meas_Z", "sp_pitch", "sp_collective", "est_X")
 
@@ -423,9 +425,10 @@ def test_the_sitl_command_signs_refuses_and_summarizes_without_the_key(tmp_path)
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + START_BOUND_S
         while not ready.exists() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
+        assert ready.exists(), f"the SITL did not start within {START_BOUND_S:g} s"
         record = json.loads(ready.read_text())
         url = f"udpout:127.0.0.1:{record['address'][1]}"
         request = (M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -438,7 +441,12 @@ def test_the_sitl_command_signs_refuses_and_summarizes_without_the_key(tmp_path)
                 unsigned.command(*request)
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30.0)
+        try:
+            out, err = proc.communicate(timeout=STOP_BOUND_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # never left running, whatever failed
+            proc.communicate()
+            raise
     assert record["signed"] is True and answer.result == M.MAV_RESULT_ACCEPTED
     assert "signing on (key from" in err and "commands also taken from system 7" in err
     summary = [line for line in err.splitlines() if "refused:" in line]
