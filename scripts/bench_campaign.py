@@ -4,7 +4,8 @@ this process, the speed-up at 2 workers, and how many flights of --duration
 seconds fit in one core-hour.
 
 The cases are random mass/inertia scales and noise seeds under the paper's
-noise on the default direct design.  Each repeat runs the plain loop, then
+noise on the default direct design.  The clusters are the campaign's own
+(``engine.local_cluster``).  Each repeat runs the plain loop, then
 1 worker, then 2, so all three meet the same machine load; the best of the
 repeats counts.  Campaign times are from the first submitted batch to the last
 row (the cluster's start-up and the workers' numba warm-up are reported
@@ -28,11 +29,11 @@ import time
 from pathlib import Path
 
 from benchjson import write_report
-from distributed import Client, LocalCluster
+from distributed import Client
 
 from quadpilot.campaign.cases import generate_cases
 from quadpilot.campaign.designs import resolve_designs
-from quadpilot.campaign.engine import Fleet
+from quadpilot.campaign.engine import Fleet, local_cluster
 from quadpilot.campaign.runner import WarmUp, run_case
 from quadpilot.campaign.spec import load_spec
 from quadpilot.model.airframe import load_airframe
@@ -70,12 +71,7 @@ def plain_loop(cases, designs, airframe, spec) -> tuple[float, list[dict]]:
 
 def on_cluster(n_workers, cases, designs, airframe, spec) -> dict:
     start = time.perf_counter()
-    with (
-        LocalCluster(
-            n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with local_cluster(n_workers) as cluster, Client(cluster) as client:
         up = time.perf_counter()
         with Fleet(client, designs, airframe) as fleet:
             warm = time.perf_counter()

@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+import dask
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
@@ -35,6 +36,7 @@ BATCHES_PER_WORKER = 4  # enough for load balancing and little work lost on a ki
 MAX_BATCH_CASES = 64  # a batch of 30 s flights is then tens of seconds, not minutes
 CONNECT_TIMEOUT_S = 10.0
 WORKER_WAIT_S = 30.0
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 
 
 class CampaignError(RuntimeError):
@@ -169,16 +171,23 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
+def local_cluster(n_workers: int | None) -> LocalCluster:
+    """The embedded cluster: ``n_workers`` single-threaded worker processes (default: one
+    per core), with Dask's statistical profiler off in them — it samples the flying
+    thread's stack every 10 ms under the GIL, about a tenth of a flight's time."""
+    n = n_workers or os.cpu_count() or 1
+    with _sigint_ignored(), dask.config.set(WORKER_CONFIG):  # the nannies pass it on
+        return LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.CRITICAL,  # a case's error reaches the client anyway
+        )  # fmt: skip
+
+
 @contextlib.contextmanager
 def _client(scheduler: str | None, n_workers: int | None):
     """A client of ``scheduler``, or of a LocalCluster of ``n_workers`` processes."""
     if scheduler is None:
-        n = n_workers or os.cpu_count() or 1
-        with _sigint_ignored():  # Ctrl-C reaches the whole process group: only the client acts
-            cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=logging.CRITICAL,  # a case's error reaches the client anyway
-            )  # fmt: skip
+        cluster = local_cluster(n_workers)
         with cluster, Client(cluster) as client:
             yield client
         return
