@@ -412,6 +412,14 @@ def test_a_configuring_ground_station_does_not_take_control_and_a_silent_one_los
     assert auth.permits(255, CLAIMING) and auth.controller == 255  # the GCS takes over
 
 
+def _ctrl_c_as_in_a_terminal() -> None:
+    """In the child before exec: SIGINT delivered and default, as a terminal's foreground
+    process has it, whatever the test process inherited (a worker of the suite's may have
+    it ignored or blocked, and exec keeps both)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_the_sitl_command_signs_refuses_and_summarizes_without_the_key(tmp_path):
     """`quadpilot sitl --signing-key` as a process: a signed link connects, an unsigned
     one's commands are refused, and the exit summary counts them; the key is in no
@@ -423,6 +431,7 @@ def test_the_sitl_command_signs_refuses_and_summarizes_without_the_key(tmp_path)
         [sys.executable, "-m", "quadpilot", "sitl", "--connect", "udpin:127.0.0.1:0",
          "--signing-key", path, "--ready-file", str(ready), "--allow-sysid", "7"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=_ctrl_c_as_in_a_terminal,
     )  # fmt: skip
     try:
         deadline = time.monotonic() + START_BOUND_S
