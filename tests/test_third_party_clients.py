@@ -119,6 +119,14 @@ def _height_m(server) -> float:
     return -float(server.vehicle.x[S.Z])
 
 
+def _connected(mp, server, boot_mode: str) -> None:
+    """MAVProxy found the vehicle in its boot mode and fetched every parameter."""
+    mp.expect(r"Detected vehicle 1:1")
+    mp.expect(rf"Mode {boot_mode}")
+    got = int(mp.expect(r"Received (\d+) parameters").group(1))
+    assert got == len(server.personality.params)
+
+
 def _mavproxy(server, tmp_path):
     host, port = server.address
     return MavProxy(f"udpout:{host}:{port}", tmp_path)
@@ -128,13 +136,9 @@ def test_mavproxy_on_ardupilot_refuses_without_position_then_takes_off_and_lands
     realtime_sitl, tmp_path
 ):
     with realtime_sitl("ardupilot", on_ground=True, **ARDUPILOT_VISION) as (server, client, _):
-        n_params = len(server.personality.params)
         mp = _mavproxy(server, tmp_path)
         try:
-            mp.expect(r"Detected vehicle 1:1")
-            mp.expect(r"Mode STABILIZE")
-            got = int(mp.expect(r"Received (\d+) parameters").group(1))
-            assert got == n_params
+            _connected(mp, server, "STABILIZE")
             mp.send("param set FS_EKF_THRESH 0.9")
             mp.param_becomes("FS_EKF_THRESH", 0.9)
             mp.send("mode GUIDED")
@@ -169,13 +173,9 @@ def test_mavproxy_on_ardupilot_refuses_without_position_then_takes_off_and_lands
 
 def test_mavproxy_on_px4_refuses_arming_without_global_position_and_lands(realtime_sitl, tmp_path):
     with realtime_sitl("px4", **PX4_READY) as (server, _client, _url):
-        n_params = len(server.personality.params)
         mp = _mavproxy(server, tmp_path)
         try:
-            mp.expect(r"Detected vehicle 1:1")
-            mp.expect(r"Mode LOITER")  # PX4 boots in Hold, AUTO.LOITER
-            got = int(mp.expect(r"Received (\d+) parameters").group(1))
-            assert got == n_params
+            _connected(mp, server, "LOITER")  # PX4 boots in Hold, AUTO.LOITER
             mp.send("param set COM_OF_LOSS_T 2")
             mp.param_becomes("COM_OF_LOSS_T", 2.0)
             mp.send("status SYS_STATUS")
