@@ -152,6 +152,8 @@ class FlightLoop:
         self._last_setpoint = None  # the last setpoint sent, repeated between ticks
         self._started = False  # start-up put the vehicle in its setpoint mode
         self._truth: dict[str, float] = {}  # the SITL's latest ground truth, if it sends one
+        # the vehicle's own latest down velocity (LOCAL_POSITION_NED.vz, m/s) and when (wall s)
+        self._down_velocity: tuple[float, float] | None = None
         self._names = [*columns_for(gains.state_names, gains.input_names, gains.tracked_names),
                        "ref_psi", "phase", *(f"truth_{n}" for n in TRUTH_ORDER)]  # fmt: skip
         self._latest: list = []
@@ -212,6 +214,8 @@ class FlightLoop:
             for i, msg in enumerate(msgs):
                 self._forward(msg)
                 self._truth = truth_values(msg) or self._truth
+                if msg.get_type() == "LOCAL_POSITION_NED":
+                    self._down_velocity = (msg.vz, time.monotonic())
                 att = self._measure(msg)
                 if att is None:
                     continue
@@ -293,13 +297,16 @@ class FlightLoop:
     def _vehicle(self, attitude_age_s: float) -> VehicleReport:
         """What the link last heard of the vehicle; its mode counts once start-up set it."""
         link, status = self.link, self.link.status
-        heard_s = link.heartbeat_wall_s
+        heard_s, now_s = link.heartbeat_wall_s, time.monotonic()
+        down = self._down_velocity
         return VehicleReport(
             armed=status is None or status.armed,
             attitude_age_s=attitude_age_s,
             in_setpoint_mode=(not self._started or status is None
                               or status.custom_mode == link.profile.setpoint_custom_mode),
-            heartbeat_age_s=0.0 if heard_s is None else time.monotonic() - heard_s,
+            heartbeat_age_s=0.0 if heard_s is None else now_s - heard_s,
+            down_velocity_m_s=None if down is None else down[0],
+            down_velocity_age_s=0.0 if down is None else now_s - down[1],
         )  # fmt: skip
 
     # -- 1. measure ---------------------------------------------------------------

@@ -6,7 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from quadpilot.autopilot import Autopilot, FlightState, Request, SupervisorLimits, VehicleReport
+from quadpilot.autopilot import (
+    Autopilot,
+    FlightState,
+    Request,
+    SupervisorLimits,
+    VehicleReport,
+    level_hold,
+)
 from quadpilot.autopilot.supervisor import Health, supervise
 from quadpilot.estimate.kalman import DEFAULT_GATE_PROBABILITY
 from quadpilot.measurement import ATTITUDE, POSITION, VELOCITY, Measurement
@@ -92,12 +99,12 @@ def test_the_vision_hold_keeps_the_hover_thrust_the_integrators_learned(committe
     # the model sags, then back on it: the Z integrators keep what they learned
     for k in range(100):
         ap.step(k * DT_S, _sunk(k * DT_S, 0.002 if 0 < k <= 20 else 0.0))
-    assert ap.servo.lift_integral_du()[thrust] > 0.0 and ap.state == S.TRACKING
+    learned = ap.servo.lift_integral_du()[thrust]  # at the last vision fused
+    assert learned > 0.0 and ap.state == S.TRACKING
     t0 = 100 * DT_S
     after = [ap.step(t0 + k * DT_S, _sunk(t0 + k * DT_S, 0.0, vision=False)) for k in range(80)]
     holds = [d for d in after if d.state == S.VISION_HOLD]
-    learned = ap.servo.lift_integral_du()[thrust]  # frozen since the hold began
-    assert len(holds) > 10 and learned > 0.0
+    assert len(holds) > 10
     for hold in holds:
         assert hold.u[thrust] == pytest.approx(gains.trim_u[thrust] + learned)  # not trim alone
         np.testing.assert_allclose(
@@ -109,6 +116,46 @@ def _sunk(t_s, depth_m, vision=True):
     out = _measurements(t_s, vision=vision)
     return [Measurement(POSITION, t_s, dict(X=0.0, Y=0.0, Z=HOVER_Z_M + depth_m))
             if m.kind == POSITION else m for m in out]  # fmt: skip
+
+
+@pytest.mark.parametrize("design", ["attitude-2int", "direct-2int"])
+def test_the_vision_hold_brakes_the_vertical_velocity_the_vehicle_reports(committed_gains, design):
+    gains = committed_gains(design)
+    lift = level_hold.LevelHold(gains)._lift_row
+    ap = _tracking(gains, vision_timeout_s=0.2, hold_s=5.0)
+    t = _next_t_s(ap)
+    for k in range(30):  # vision silent: the hold
+        ap.step(t + k * DT_S, _measurements(t + k * DT_S, vision=False, velocity=False))
+    assert ap.state == S.VISION_HOLD
+    t += 30 * DT_S
+
+    def hold_u(k, **report):
+        return ap.step(t + k * DT_S, _measurements(t + k * DT_S, vision=False, velocity=False),
+                       VehicleReport(**report)).u  # fmt: skip
+
+    unheard = hold_u(0)
+    sinking = hold_u(1, down_velocity_m_s=0.1)
+    climbing = hold_u(2, down_velocity_m_s=-0.1)
+    stale = hold_u(3, down_velocity_m_s=0.1,
+                   down_velocity_age_s=level_hold.VEHICLE_VELOCITY_MAX_AGE_S + 0.01)  # fmt: skip
+    # 0.1 m/s down more lift: the acceleration that stops it within the time constant
+    per_m_s = 1.0 / (level_hold.VELOCITY_TIME_CONSTANT_S * level_hold.lift_accel_m_s2(gains))
+    assert sinking[lift] - unheard[lift] == pytest.approx(0.1 * per_m_s, rel=1e-6)
+    assert climbing[lift] - unheard[lift] == pytest.approx(-0.1 * per_m_s, rel=1e-6)
+    np.testing.assert_allclose(stale, unheard, atol=1e-9)  # too old: the learned thrust alone
+    np.testing.assert_allclose(np.delete(sinking, lift), np.delete(unheard, lift), atol=1e-9)
+
+
+def test_the_lift_per_input_is_the_hover_physics(committed_gains):
+    g = 9.81
+    attitude = committed_gains("attitude-2int")
+    thrust_trim = attitude.trim_u[attitude.input_row["thrust"]]
+    # thrust proportional to the normalized setpoint: hover thrust gives g
+    assert level_hold.lift_accel_m_s2(attitude) == pytest.approx(g / thrust_trim, rel=1e-3)
+    direct = committed_gains("direct-2int")
+    eta = float(np.mean(direct.trim_x[3:7]))
+    # thrust ∝ η²: one rad/s more on every rotor gives 2 g / η
+    assert level_hold.lift_accel_m_s2(direct) == pytest.approx(2 * g / eta, rel=1e-3)
 
 
 def test_estimate_outside_the_box_lands(gains):

@@ -1,16 +1,19 @@
 """The flight loop against the built-in SITL over UDP on 127.0.0.1, in lockstep:
-the paper's spiral over MAVLink as well as in one process, the failsafes, and
-bad traffic that changes nothing."""
+the paper's spiral over MAVLink as well as in one process, the failsafes (the
+vision hold's braking also on the wall clock), and bad traffic that changes
+nothing."""
 
 import math
+import re
 import select
 import socket
 import threading
 
 import numpy as np
 import pytest
+from conftest import REPO
 
-from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits
+from quadpilot.autopilot import Autopilot, FlightState, SupervisorLimits, level_hold
 from quadpilot.autopilot.supervisor import DEFAULT_LIMITS
 from quadpilot.closedloop import simulate_closed_loop
 from quadpilot.estimate.kalman import PAPER_INITIAL_ERROR
@@ -18,6 +21,8 @@ from quadpilot.link.connection import VehicleLink
 from quadpilot.link.profiles import SITL
 from quadpilot.loop import FlightLoop
 from quadpilot.reference.spec import parse_trajectory
+from sitl.config import SitlConfig
+from sitl.testing import running_sitl
 from sitl.wire import codec
 from sitl.wire import mavlink as M
 
@@ -129,6 +134,62 @@ def test_vision_dropout_holds_then_lands_and_disarms(committed_gains, lockstep_s
     assert not armed and z_m == 0.0
     # ... and the result names what ended the flight (`fly` / `demo` exit 1 on it)
     assert not loop.tracked_to_end and "no vision" in loop.result().end_reason
+
+
+HOVER_ERROR = 0.08  # the vehicle is 8 % heavier than the design's model
+HOLD_TEST_S = 3.0
+TEST_CLIENT_SYSID = 255  # the fixture client's system id, allowed to set parameters here
+
+
+def _hold_drift(committed_gains, tmp_path, clock: str, vehicle_velocity: bool):
+    """A "hold" flight whose vision stops at DROPOUT_AT_S, held level for HOLD_TEST_S by
+    the attitude design on a vehicle HOVER_ERROR heavier than designed for: the truth's
+    height change over the hold and its vertical speed at the end (m, m/s)."""
+    gains = _gains(committed_gains, "attitude")
+    shipped = (REPO / "quadpilot" / "airframes" / "hummingbird.toml").read_text()
+    heavier = tmp_path / "heavier.toml"
+    heavier.write_text(re.sub(r"mass_kg = ([0-9.]+)",
+                              lambda m: f"mass_kg = {float(m[1]) * (1 + HOVER_ERROR):.4f}",
+                              shipped))  # fmt: skip
+    config = SitlConfig(connection="udpin:127.0.0.1:0", clock=clock, start="hover",
+                        start_ned_m=(0.0, 0.0, -3.0), airframe_path=str(heavier),
+                        allow_sysids=(TEST_CLIENT_SYSID,))  # fmt: skip
+    with running_sitl(config) as (server, client):
+        link = VehicleLink(_url(server.address), SITL)
+        link.open(heartbeat_timeout_s=10.0)
+        autopilot = Autopilot(gains, "hold", limits=SupervisorLimits(hold_s=HOLD_TEST_S))
+        loop = FlightLoop(link, autopilot)
+        try:
+            loop.start()
+            loop.run(DROPOUT_AT_S, WALL_BOUND_S)
+            client.send(M.MAVLink_param_set_message(1, 1, b"VIS_DROP_PCT", 100.0, 9))
+            if not vehicle_velocity:  # the vehicle stops its own velocity estimate too
+                client.send(M.MAVLink_param_set_message(1, 1, b"SR_LPOS_HZ", 0.0, 9))
+            loop.run(math.inf, WALL_BOUND_S)
+            loop.finish()
+        finally:
+            link.close()
+    flown = loop.record()
+    hold = flown.state == FlightState.VISION_HOLD
+    assert hold.sum() >= 0.9 * HOLD_TEST_S / gains.dt_s  # the whole hold was flown
+    z, w = flown.columns["truth_Z"][hold], flown.columns["truth_w"][hold]
+    return float(z[-1] - z[0]), float(abs(w[-1]))
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_the_vision_hold_brakes_the_vertical_velocity_of_a_hover_error(
+    committed_gains, tmp_path, clock
+):
+    """On a vehicle 8 % heavier than designed, after 2 s of tracking to learn it, the
+    level hold braking the vehicle's own vertical velocity (LOCAL_POSITION_NED.vz)
+    moves less than half as far in 3 s as the learned thrust alone, and ends it below
+    the speed an 8 % error leaves in the braking loop (ε g τ), the other faster."""
+    braked_m, braked_speed = _hold_drift(committed_gains, tmp_path, clock, True)
+    free_m, free_speed = _hold_drift(committed_gains, tmp_path, clock, False)
+    bound_m_s = HOVER_ERROR * 9.81 * level_hold.VELOCITY_TIME_CONSTANT_S
+    assert abs(braked_m) <= 0.5 * abs(free_m), (braked_m, free_m)
+    assert braked_speed <= bound_m_s and free_speed >= 2 * braked_speed, (
+        braked_speed, free_speed)  # fmt: skip
 
 
 def test_estimate_outside_the_box_lands_and_disarms(committed_gains, lockstep_sitl):

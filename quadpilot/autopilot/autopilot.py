@@ -47,6 +47,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from quadpilot.autopilot.level_hold import LevelHold
 from quadpilot.autopilot.supervisor import (
     DEFAULT_LIMITS,
     FLYING,
@@ -75,7 +76,6 @@ from quadpilot.reference.spec import parse_trajectory
 
 log = logging.getLogger("quadpilot.autopilot")
 
-_LEVEL_STATES = ("P", "Q", "R", "phi", "theta")  # the level hold's feedback (heading free)
 TOUCHDOWN_HEIGHT_M = 0.05  # the estimate this close to the ground after our descent: down
 # Below this height over the ground of a flight from the ground the innovation gate is off:
 # ground contact is outside the model, so large innovations there say nothing of vision.
@@ -100,6 +100,10 @@ class VehicleReport:
     attitude_age_s: float = 0.0  # wall seconds since the last ATTITUDE (0 on a tick)
     in_setpoint_mode: bool = True  # its heartbeat shows the mode that flies our setpoints
     heartbeat_age_s: float = 0.0  # wall seconds since its last heartbeat
+    # its own velocity estimate's down component (LOCAL_POSITION_NED.vz, m/s; None: not
+    # heard), for the level hold, and its age (wall seconds)
+    down_velocity_m_s: float | None = None
+    down_velocity_age_s: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -187,7 +191,8 @@ class Autopilot:
         self._outputs = frozenset(gains.output_names)
         self._tracked_psi = "psi" in gains.tracked_names
         self._psi_row = gains.state_row.get("psi")
-        self._level_rows = [gains.state_row[n] for n in _LEVEL_STATES if n in gains.state_row]
+        self._hold = LevelHold(gains)
+        self._learned_lift_du = np.zeros(len(gains.input_names))  # at the last vision fused
         self._reference_t_s: float | None = None  # the tick the cached reference is for
         self._reference = self._shaped = np.zeros(len(gains.tracked_names))
         self._yaw_target_rad = 0.0
@@ -267,7 +272,7 @@ class Autopilot:
         if self.plan is not None and new_tick:
             self._advance_reference()
         heading_rad = self._heading_rad()
-        u = self._command(heading_rad)
+        u = self._command(heading_rad, vehicle)
         if self.state == FlightState.TRACKING and self.servo.clipped[self._lift_tilt_rows].any():
             if self._saturated_since_s is None:
                 self._saturated_since_s = self._t_s
@@ -441,14 +446,22 @@ class Autopilot:
             return float(self.estimator.x_dev[self._psi_row] + self.gains.trim_of("psi"))
         return self._latest.get("psi", 0.0)
 
-    def _command(self, heading_rad: float) -> np.ndarray | None:
+    def _command(self, heading_rad: float, vehicle: VehicleReport) -> np.ndarray | None:
         if self.state == FlightState.STARTING:  # answer the tick while vision comes in:
             return self.gains.trim_u.copy()  # level at hover (a lockstep clock moves on)
         if self.state == FlightState.TRACKING:
-            return self._excited(self.servo.command(self.estimator.x_dev, self._shaped,
-                                                    heading_rad))  # fmt: skip
-        if self.state == FlightState.VISION_HOLD:
-            return self._level_hold()
+            u = self._excited(self.servo.command(self.estimator.x_dev, self._shaped,
+                                                 heading_rad))  # fmt: skip
+            if self._last_vision_s == self._t_s:  # the hold keeps what they learned seeing
+                self._learned_lift_du = self.servo.lift_integral_du()
+            return u
+        if self.state == FlightState.VISION_HOLD:  # level (``level_hold``)
+            return self._hold.command(
+                self._learned_lift_du,
+                self.estimator.x_dev,
+                vehicle.down_velocity_m_s,
+                vehicle.down_velocity_age_s,
+            )
         if self.state == FlightState.LANDING:  # answer the tick; the vehicle ignores it outside
             return self.gains.trim_u.copy()  # its setpoint mode (and a lockstep clock moves on)
         return None
@@ -462,17 +475,6 @@ class Autopilot:
         du = self._excitation.input_offsets(self._t_s - self.plan.trajectory_start_s, self.gains)
         trim, limits = self.gains.trim_u, self.servo.limits
         return np.clip(u + du, trim - limits, trim + limits)
-
-    def _level_hold(self) -> np.ndarray:
-        """Level at hover thrust: the trim input with the hover-thrust error the servo's
-        Z integrators learned (a trim thrust alone climbs or sinks by that error), plus
-        (direct) the design's attitude feedback."""
-        du = self.servo.lift_integral_du()
-        if self.gains.interface == "direct":
-            rows = self._level_rows
-            du = du - self.gains.servo.Kx[:, rows] @ self.estimator.x_dev[rows]
-        limits = self.gains.servo.input_limits
-        return self.gains.trim_u + np.clip(du, -limits, limits)
 
     def _enter(self, state: FlightState, reason: str, at_s: float | None = None) -> None:
         t_s = self._t_s if at_s is None else at_s

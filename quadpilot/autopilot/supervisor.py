@@ -8,8 +8,8 @@ that go with a state (land, stop sending).  States:
 * STARTING — no estimate yet: waiting for the first vision position and velocity;
 * TRACKING — the servo flies the trajectory;
 * VISION_HOLD — vision silent for ``vision_timeout_s``: level at the learned hover
-  thrust (trim plus the servo's Z integrators) for
-  ``hold_s``, then LANDING;
+  thrust, braking the vehicle's own vertical speed (``level_hold``), for ``hold_s``,
+  then LANDING;
 * LANDING — the vehicle's own land mode was asked for; DONE once it disarms;
 * ATTITUDE_LOST — no ATTITUDE for ``attitude_timeout_s`` of wall time: we stop
   sending, so the flight controller's own setpoint-loss failsafe acts.  If the

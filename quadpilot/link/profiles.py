@@ -88,7 +88,7 @@ SITL = VehicleProfile(
     timeout_param="SP_TIMEOUT_S",
     timeout_default_s=0.5,
     yaw_from_quaternion=False,
-    unused_streams=("LOCAL_POSITION_NED", "HIGHRES_IMU", "VISION_SPEED_ESTIMATE"),
+    unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE"),
 )
 
 _COPTER_GUIDED, _COPTER_LAND = 4, 9
@@ -151,7 +151,7 @@ PX4 = VehicleProfile(
     timeout_param="COM_OF_LOSS_T",
     timeout_default_s=1.0,
     yaw_from_quaternion=False,
-    unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE", "LOCAL_POSITION_NED"),
+    unused_streams=("HIGHRES_IMU", "VISION_SPEED_ESTIMATE"),
     # Its ATTITUDE leaves on the estimator's 4 ms grid: 8–16 ms apart when 100 Hz is
     # asked (measured), every sample at 250 Hz; the loop ticks once per its own period.
     attitude_rate_hz=250.0,

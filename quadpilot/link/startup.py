@@ -2,9 +2,11 @@
 
 ``start_vehicle`` runs the procedure a vehicle profile (``link.profiles``)
 prescribes, in this order: the flight controller's ATTITUDE stream at the
-loop rate (it ticks the loop) and off the streams the loop does not use —
-never VISION_* or ODOMETRY: the flight controller does not produce them, the
-vision system streams them itself —, the thrust factor from the vehicle's
+loop rate (it ticks the loop), its own velocity estimate (LOCAL_POSITION_NED,
+which the vision-loss level hold brakes on: ``autopilot.level_hold``) and off
+the streams the loop does not use — never VISION_* or ODOMETRY: the flight
+controller does not produce them, the vision system streams them itself —,
+the thrust factor from the vehicle's
 hover parameter and, for a stack that flies the quaternion's yaw, its yaw
 angle gain, ArduPilot's EKF origin and the wait for LOCAL_POSITION_NED, then
 arming and the setpoint mode in the profile's order, with PX4's pre-stream
@@ -21,6 +23,7 @@ import logging
 import math
 import time
 
+from quadpilot.autopilot.level_hold import VEHICLE_VELOCITY_HZ
 from quadpilot.errors import UserError
 from quadpilot.gainfile import Gains
 from quadpilot.link.adapter import SetpointAdapter
@@ -76,6 +79,7 @@ def start_vehicle(link: VehicleLink, gains: Gains, config: StartupConfig) -> Set
     for name in profile.unused_streams:
         link.set_message_rate(name, 0.0, optional=True)
     link.set_message_rate("ATTITUDE", attitude_request_hz(profile, gains.dt_s))
+    link.set_message_rate("LOCAL_POSITION_NED", VEHICLE_VELOCITY_HZ, optional=True)
     adapter.thrust_scale = _thrust_scale(link, gains)
     if profile.yaw_from_quaternion and gains.interface != "direct":
         gain = link.read_param(profile.yaw_gain_param, YAW_GAIN_TIMEOUT_S)
