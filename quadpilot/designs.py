@@ -18,6 +18,7 @@ from quadpilot.model.airframe import Airframe, load_airframe
 
 # The checkout's gains/ (quadpilot/gains links to it), installed as package data.
 SHIPPED_GAINS_DIR = Path(str(resources.files("quadpilot") / "gains"))
+DEFAULT_INTERFACE, DEFAULT_INTEGRATORS = "direct", 2  # of a design made now
 
 
 def shipped_designs() -> list[str]:
@@ -44,23 +45,31 @@ def load_design(
     airframe_path: str | None = None,
     gains_path: str | Path | None = None,
     *,
-    interface: str = "direct",
-    n_integrators: int = 2,
+    interface: str | None = None,
+    n_integrators: int | None = None,
 ) -> tuple[Airframe, Gains]:
-    """(airframe, gains): the gain file (which must be of this interface and integrator
-    count, made for this airframe), or the design for the airframe made now."""
+    """(airframe, gains): the gain file (made for this airframe; an ``interface`` or
+    ``n_integrators`` given must be the file's), or the design for the airframe made
+    now (by default direct, with 2 integrators)."""
     airframe = load_airframe(airframe_path)
     if gains_path is None:
         from quadpilot.design.pipeline import design_gains
 
-        return airframe, design_gains(airframe, interface=interface, n_integrators=n_integrators)
+        return airframe, design_gains(
+            airframe,
+            interface=interface or DEFAULT_INTERFACE,
+            n_integrators=DEFAULT_INTEGRATORS if n_integrators is None else n_integrators,
+        )
     gains = load_gains(gains_file(gains_path), airframe_hash=airframe.content_hash())
-    if gains.interface != interface or gains.n_integrators != n_integrators:
+    if interface not in (None, gains.interface) or n_integrators not in (
+        None,
+        gains.n_integrators,
+    ):
         raise UserError(
             f"gain file {gains_path} is {gains.interface} with {gains.n_integrators} "
             f"integrators, but interface {interface} with {n_integrators} integrators was "
             f"asked for (fly it with --interface {gains.interface} --integrators "
-            f"{gains.n_integrators})"
+            f"{gains.n_integrators}, or without either)"
         )
     return airframe, gains
 

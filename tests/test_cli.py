@@ -65,3 +65,26 @@ def test_bad_paths_are_one_line_with_status_2(argv, culprit, a_file, tmp_path, c
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert culprit in err and "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv, culprit",
+    [
+        (["fly", "--vehicle", "ardupilot", "--gains", "direct-2int", "--connect",
+          "udpout:127.0.0.1:9"], "a direct design; ardupilot takes attitude"),
+        (["fly", "--vehicle", "px4", "--interface", "direct", "--connect",
+          "udpout:127.0.0.1:9"], "--interface direct: px4 does not accept it"),
+        (["simulate", "--gains", "attitude-2int", "--integrators", "0", "--duration", "1"],
+         "--interface attitude --integrators 2, or without either"),
+    ],
+)  # fmt: skip
+def test_a_design_the_vehicle_or_the_file_cannot_fly_is_one_line(argv, culprit, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert culprit in err and "\n" not in err and "Traceback" not in err
+
+
+def test_the_gain_file_gives_the_interface_and_the_integrators(capsys):
+    """No --interface nor --integrators: the file's (the flags exist to check it)."""
+    assert main(["simulate", "--gains", "attitude-0int", "--duration", "1", "--settle", "0"]) == 0
+    assert capsys.readouterr().out.splitlines()[0].split()[1:] == ["attitude", "0-int"]

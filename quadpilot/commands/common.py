@@ -89,10 +89,13 @@ def ids(text: str) -> tuple[int, int]:
 
 def add_design_arguments(p: argparse.ArgumentParser) -> None:
     """Which design flies: interface, integrators, airframe, gain file."""
-    p.add_argument("--integrators", type=int, choices=(0, 1, 2), default=2,
-                   help="servo integrators (default: 2, the double integrator)")  # fmt: skip
-    p.add_argument("--interface", choices=("direct", "attitude"), default="direct",
-                   help="direct pilot commands (the paper's) or attitude setpoints")  # fmt: skip
+    p.add_argument("--integrators", type=int, choices=(0, 1, 2),
+                   help="servo integrators (default: the gain file's; designed now: 2, "
+                        "the double integrator)")  # fmt: skip
+    p.add_argument("--interface", choices=("direct", "attitude"),
+                   help="direct pilot commands (the paper's) or attitude setpoints "
+                        "(default: the gain file's; designed now: direct, or the one the "
+                        "vehicle takes)")  # fmt: skip
     p.add_argument("--airframe", help="airframe TOML file (default: the shipped Hummingbird)")
     p.add_argument("--gains", metavar="FILE|NAME",
                    help=f"gain file to fly, {GAINS_NAME_HELP} (default: designed now for "

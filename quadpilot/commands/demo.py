@@ -140,7 +140,7 @@ def run(args) -> int:
     )
     height_m = start_height_m(args.trajectory, args.duration)
     output_dir(args.out, "--out")
-    what = f"{args.interface} interface, {args.integrators} integrators, {args.duration:g} s"
+    what = f"{gains.interface} interface, {gains.n_integrators} integrators, {args.duration:g} s"
     print(f"demo: SITL in lockstep, {args.trajectory} from {height_m:g} m, {what}", file=sys.stderr)
     proc, port = start_sitl(args, height_m, gains, args.out)
     tune_process()
@@ -152,11 +152,11 @@ def run(args) -> int:
         )  # fmt: skip
     finally:
         stop_sitl(proc)
-    status = report(result, args, f"{args.interface} {args.integrators}-int over MAVLink")
+    status = report(result, args, f"{gains.interface} {gains.n_integrators}-int over MAVLink")
     paths = write_plots(result.record, args.out)
     summary = {
         "metrics": result.record.metrics(settle_s=args.settle).to_dict(),
-        "interface": args.interface, "integrators": args.integrators,
+        "interface": gains.interface, "integrators": gains.n_integrators,
         "trajectory": args.trajectory, "duration_s": args.duration, "noise": args.noise,
         "seed": args.seed, "start_height_m": height_m, "final_state": str(result.state),
         "transitions": [dataclasses.asdict(tr) for tr in result.transitions],

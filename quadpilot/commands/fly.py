@@ -139,11 +139,16 @@ def run(args) -> int:
     from quadpilot.reference.shaping import limits_for
 
     profile = profile_named(args.vehicle)
-    if not profile.supports(args.interface):
+    if args.interface is not None and not profile.supports(args.interface):
         raise UserError(f"--interface {args.interface}: {profile.name} does not accept it")
+    designed_for = profile.interfaces[0] if args.gains is None else None
     airframe, gains = load_design(
-        args.airframe, args.gains, interface=args.interface, n_integrators=args.integrators
-    )
+        args.airframe, args.gains, interface=args.interface or designed_for,
+        n_integrators=args.integrators,
+    )  # fmt: skip
+    if not profile.supports(gains.interface):
+        raise UserError(f"--gains {args.gains}: a {gains.interface} design; {profile.name} "
+                        f"takes {' or '.join(profile.interfaces)} setpoints")  # fmt: skip
     # The SITL has no yaw-gain parameter: its emulated loop's gain is the airframe's.
     yaw_gain_1_s = attitude_loop_params(airframe).angle_gain_1_s
     config = LoopConfig(startup=StartupConfig(yaw_gain_1_s=yaw_gain_1_s),
@@ -166,5 +171,5 @@ def run(args) -> int:
         preflight_window_s=args.preflight_window, on_preflight=print_checks, force=args.force,
         busy_poll=args.busy_poll, signing_key=args.signing_key, estimator=args.filter,
     )  # fmt: skip
-    return report(result, args, f"{args.interface} {args.integrators}-int over MAVLink",
+    return report(result, args, f"{gains.interface} {gains.n_integrators}-int over MAVLink",
                   from_ground=args.start == "ground")  # fmt: skip

@@ -95,7 +95,7 @@ def run(args) -> int:
         latency_compensation=not args.no_latency_compensation, estimator=args.filter,
         fc_loop=fc_loop,
     )  # fmt: skip
-    name = f"{args.interface} {args.integrators}-int"
+    name = f"{gains.interface} {gains.n_integrators}-int"
     try:
         print_metrics(name, record.metrics(settle_s=args.settle), args.json,
                       input_units=gains.input_units)  # fmt: skip
