@@ -5,9 +5,7 @@ nothing."""
 
 import math
 import re
-import select
 import socket
-import threading
 
 import numpy as np
 import pytest
@@ -22,6 +20,7 @@ from quadpilot.link.profiles import SITL
 from quadpilot.loop import FlightLoop
 from quadpilot.reference.spec import parse_trajectory
 from sitl.config import SitlConfig
+from sitl.faultproxy import TO_COMPANION, TO_VEHICLE, FaultProxy, message_id
 from sitl.testing import running_sitl
 from sitl.wire import codec
 from sitl.wire import mavlink as M
@@ -217,64 +216,27 @@ def test_estimate_outside_the_box_lands_and_disarms(committed_gains, lockstep_si
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 
 
-class _Proxy:
-    """A UDP relay between the loop and the SITL that can drop vehicle messages."""
-
-    def __init__(self, sitl_address, drop):
-        self.sitl_address, self.drop = sitl_address, drop
-        self.loop_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.loop_side.bind(("127.0.0.1", 0))
-        self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sitl_side.bind(("127.0.0.1", 0))
-        self.loop_address = None
-        self.setpoints = 0  # relayed from the loop to the SITL
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._relay, daemon=True)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(5.0)
-        self.loop_side.close()
-        self.sitl_side.close()
-
-    @property
-    def url(self):
-        return _url(self.loop_side.getsockname())
-
-    def _relay(self):
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self.loop_side, self.sitl_side], [], [], 0.05)
-            for sock in ready:
-                data, addr = sock.recvfrom(65535)
-                msg_id = data[7] | data[8] << 8 | data[9] << 16 if len(data) > 9 else -1
-                if sock is self.loop_side:
-                    self.loop_address = addr
-                    if msg_id in _SETPOINT_IDS:
-                        self.setpoints += 1
-                    self.sitl_side.sendto(data, self.sitl_address)
-                elif self.loop_address is not None:
-                    if self.drop(msg_id):
-                        continue
-                    self.loop_side.sendto(data, self.loop_address)
-
-
 def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_gains, lockstep_sitl):
     gains = _gains(committed_gains, "attitude")
-    seen = {"attitude": 0}
+    seen = {"attitude": 0, "setpoints": 0}
 
-    def drop(msg_id):
-        if msg_id != M.MAVLINK_MSG_ID_ATTITUDE:
-            return False
+    def attitude_lost(data):  # the vehicle's ATTITUDE stream, from the LOSS_AFTER_TICKS'th
+        if message_id(data) != M.MAVLINK_MSG_ID_ATTITUDE:
+            return data
         seen["attitude"] += 1
-        return seen["attitude"] > LOSS_AFTER_TICKS
+        return None if seen["attitude"] > LOSS_AFTER_TICKS else data
+
+    def count_setpoints(data):
+        seen["setpoints"] += message_id(data) in _SETPOINT_IDS
+        return data
 
     params = {"LOCKSTEP_WAIT_S": 0.002, "FS_LAND_DELAY_S": 0.2, "LAND_SPEED_M_S": 2.0}
     limits = SupervisorLimits(attitude_timeout_s=0.2)
-    with lockstep_sitl(**params) as (server, _, _), _Proxy(server.address, drop) as proxy:
+    rewrite = {TO_COMPANION: attitude_lost, TO_VEHICLE: count_setpoints}
+    with (
+        lockstep_sitl(**params) as (server, _, _),
+        FaultProxy(server.address, rewrite=rewrite) as proxy,
+    ):
         link = VehicleLink(proxy.url, SITL)
         link.open(heartbeat_timeout_s=10.0)
         try:
@@ -289,7 +251,7 @@ def test_attitude_loss_stops_commands_and_the_vehicle_failsafe_acts(committed_ga
     assert len(lost) == 1 and "no ATTITUDE" in lost[0].reason
     assert loop.setpoints_sent == LOSS_AFTER_TICKS  # each forwarded ATTITUDE answered once
     # ... and nothing else but start-up's one hover setpoint: none after the loss
-    assert proxy.setpoints == LOSS_AFTER_TICKS + 1
+    assert seen["setpoints"] == LOSS_AFTER_TICKS + 1
     assert state == FlightState.DONE and not armed  # the SITL's failsafe landed, disarmed it
 
 
