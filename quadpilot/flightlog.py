@@ -139,9 +139,9 @@ class FlightLogWriter:
     def write(self, row: list) -> None:
         if self._file is None:
             self.open()
-        # repr: the shortest text that reads back to the same float (a lossless log).
-        self._csv.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v)
-                            for v in row])  # fmt: skip
+        # The csv module writes None as "" and a float (numpy's too) by its repr, the
+        # shortest text that reads back to the same float: a lossless log.
+        self._csv.writerow(row)
 
     def flush(self) -> None:
         if self._file is not None:

@@ -49,20 +49,23 @@ class Sensors:
         self._drop = np.random.default_rng(drop)
         self._wind = np.random.default_rng(wind)
 
-    def _draw(self, std: float, n: int = 3) -> np.ndarray:
-        return self._noise.normal(0.0, std, n) if std > 0 else np.zeros(n)
+    def _noisy(self, true: np.ndarray, std: float) -> list[float]:
+        """``true`` plus fresh noise of ``std`` (nothing drawn at 0), as floats for packing."""
+        if std > 0:
+            return (true + self._noise.normal(0.0, std, true.size)).tolist()
+        return true.tolist()
 
-    def pos_m(self) -> np.ndarray:
-        return self._draw(self.params["NOISE_POS_M"])
+    def position_m(self, true: np.ndarray) -> list[float]:
+        return self._noisy(true, self.params["NOISE_POS_M"])
 
-    def vel_m_s(self) -> np.ndarray:
-        return self._draw(self.params["NOISE_VEL_M_S"])
+    def velocity_m_s(self, true: np.ndarray) -> list[float]:
+        return self._noisy(true, self.params["NOISE_VEL_M_S"])
 
-    def rate_rad_s(self) -> np.ndarray:
-        return self._draw(math.radians(self.params["NOISE_RATE_DPS"]))
+    def rate_rad_s(self, true: np.ndarray) -> list[float]:
+        return self._noisy(true, math.radians(self.params["NOISE_RATE_DPS"]))
 
-    def angle_rad(self) -> np.ndarray:
-        return self._draw(math.radians(self.params["NOISE_ANG_DEG"]))
+    def angle_rad(self, true: np.ndarray) -> list[float]:
+        return self._noisy(true, math.radians(self.params["NOISE_ANG_DEG"]))
 
     def vision_dropped(self) -> bool:
         pct = self.params["VIS_DROP_PCT"]

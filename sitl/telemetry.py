@@ -17,6 +17,7 @@ position estimate, no origin, no home).
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 
@@ -39,7 +40,9 @@ CURRENT_EVENT_SEQUENCE_CRC = 106  # CRC extra of CURRENT_EVENT_SEQUENCE (common.
 _EVENT_SEQUENCE_RESET = 1  # MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET
 
 
+@functools.lru_cache(maxsize=16)
 def _cov6(pos_var: float, ang_var: float) -> list[float]:
+    """An upper-triangle 6×6 covariance (shared between messages: never mutated)."""
     cov = [0.0] * 21
     for k, i in enumerate(_UPPER6_DIAG):
         cov[i] = pos_var if k < 3 else ang_var
@@ -137,22 +140,22 @@ class Telemetry:
 
     def _attitude(self, t_s: float, stamp_s: float | None = None):
         v, n = self.vehicle, self.sensors
-        ang = v.x[S.EULER] + n.angle_rad()
-        rate = v.x[S.RATE] + n.rate_rad_s()
+        ang = n.angle_rad(v.x[S.EULER])
+        rate = n.rate_rad_s(v.x[S.RATE])
         return M.MAVLink_attitude_message(self._ms(t_s if stamp_s is None else stamp_s),
                                           *ang, *rate)  # fmt: skip
 
     def _attitude_quaternion(self, t_s: float, stamp_s: float | None = None):
         v, n = self.vehicle, self.sensors
-        q = quaternion_from_euler(*(v.x[S.EULER] + n.angle_rad()))
-        rate = v.x[S.RATE] + n.rate_rad_s()
+        q = quaternion_from_euler(*n.angle_rad(v.x[S.EULER]))
+        rate = n.rate_rad_s(v.x[S.RATE])
         return M.MAVLink_attitude_quaternion_message(
             self._ms(t_s if stamp_s is None else stamp_s), *q, *rate)  # fmt: skip
 
     def _highres_imu(self, t_s: float):
         v = self.vehicle
         acc = v.specific_force_frd()
-        gyro = v.x[S.RATE] + self.sensors.rate_rad_s()
+        gyro = self.sensors.rate_rad_s(v.x[S.RATE])
         return M.MAVLink_highres_imu_message(
             self._us(t_s), *acc, *gyro, 0.0, 0.0, 0.0, 1013.25, 0.0, -v.x[S.Z], 20.0, 0x3F, 0
         )
@@ -161,8 +164,8 @@ class Telemetry:
         if self.nav.position_fault(t_s) is not None:
             return None
         v, n = self.vehicle, self.sensors
-        pos = v.x[S.POS] + n.pos_m()
-        vel = v.velocity_ned() + n.vel_m_s()
+        pos = n.position_m(v.x[S.POS])
+        vel = n.velocity_m_s(v.velocity_ned())
         return M.MAVLink_local_position_ned_message(self._ms(t_s), *pos, *vel)
 
     def _global_position_int(self, t_s: float):
@@ -210,10 +213,10 @@ class Telemetry:
         if self.nav.position_fault(t_s) is not None:
             return None
         v, n = self.vehicle, self.sensors
-        pos = v.x[S.POS] + n.pos_m()
-        q = quaternion_from_euler(*(v.x[S.EULER] + n.angle_rad()))
-        vel = v.velocity_ned() + n.vel_m_s()
-        rate = v.x[S.RATE] + n.rate_rad_s()
+        pos = n.position_m(v.x[S.POS])
+        q = quaternion_from_euler(*n.angle_rad(v.x[S.EULER]))
+        vel = n.velocity_m_s(v.velocity_ned())
+        rate = n.rate_rad_s(v.x[S.RATE])
         nan = [math.nan] * 21
         return M.MAVLink_odometry_message(
             self._us(t_s), M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED, *pos, list(q), *vel,
@@ -229,24 +232,24 @@ class Telemetry:
 
     def _vision_position_estimate(self, t_s: float):
         v, n = self.vehicle, self.sensors
-        pos = v.x[S.POS] + n.pos_m()
-        ang = v.x[S.EULER] + n.angle_rad()
+        pos = n.position_m(v.x[S.POS])
+        ang = n.angle_rad(v.x[S.EULER])
         p = n.params
         cov = _cov6(p["NOISE_POS_M"] ** 2, np.radians(p["NOISE_ANG_DEG"]) ** 2)
         return M.MAVLink_vision_position_estimate_message(self._us(t_s), *pos, *ang, cov, 0)
 
     def _vision_speed_estimate(self, t_s: float):
-        vel = self.vehicle.velocity_ned() + self.sensors.vel_m_s()
+        vel = self.sensors.velocity_m_s(self.vehicle.velocity_ned())
         var = self.sensors.params["NOISE_VEL_M_S"] ** 2
         cov = [var, 0, 0, 0, var, 0, 0, 0, var]
         return M.MAVLink_vision_speed_estimate_message(self._us(t_s), *vel, cov, 0)
 
     def _odometry(self, t_s: float):
         v, n = self.vehicle, self.sensors
-        pos = v.x[S.POS] + n.pos_m()
-        q = quaternion_from_euler(*(v.x[S.EULER] + n.angle_rad()))
-        vel = v.x[S.VEL] + n.vel_m_s()
-        rate = v.x[S.RATE] + n.rate_rad_s()
+        pos = n.position_m(v.x[S.POS])
+        q = quaternion_from_euler(*n.angle_rad(v.x[S.EULER]))
+        vel = n.velocity_m_s(v.x[S.VEL])
+        rate = n.rate_rad_s(v.x[S.RATE])
         p = n.params
         pose_cov = _cov6(p["NOISE_POS_M"] ** 2, np.radians(p["NOISE_ANG_DEG"]) ** 2)
         vel_cov = _cov6(p["NOISE_VEL_M_S"] ** 2, np.radians(p["NOISE_RATE_DPS"]) ** 2)

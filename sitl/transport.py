@@ -36,7 +36,7 @@ import time
 from collections.abc import Iterator
 
 from sitl.signing import signing_codec, use_key
-from sitl.wire import codec, mavlink
+from sitl.wire import codec, mavlink, pack
 
 log = logging.getLogger("sitl")
 
@@ -316,7 +316,7 @@ class Transport:
         enc = self._encoder(component_id)
         for client in list(self.clients) if to is None else [to]:
             enc.seq = client.seq.get(component_id, 0)
-            buf = msg.pack(enc)
+            buf = pack(msg, enc)
             client.seq[component_id] = (enc.seq + 1) % 256
             self._send_bytes(client, buf)
 

@@ -18,11 +18,12 @@ from sitl.vehicle import Vehicle
 from sitl.wire import mavlink
 
 _LENGTH = 58  # DEBUG_FLOAT_ARRAY.data
+_INDEX = [S.STATE_NAMES.index(name) for name in TRUTH_ORDER]  # model state -> TRUTH_ORDER
+_PADDING = [0.0] * (_LENGTH - len(TRUTH_ORDER))
 
 
 def truth_message(t_s: float, vehicle: Vehicle):
-    values = [float(vehicle.x[S.STATE_NAMES.index(name)]) for name in TRUTH_ORDER]
-    data = values + [0.0] * (_LENGTH - len(values))
+    data = vehicle.x[_INDEX].tolist() + _PADDING
     return mavlink.MAVLink_debug_float_array_message(
         round(t_s * 1e6), TRUTH_NAME.encode(), TRUTH_ARRAY_ID, data
     )

@@ -23,6 +23,24 @@ def codec(system_id: int, component_id: int) -> mavlink.MAVLink:
     return mav
 
 
+def _frame_stripped(self, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False):
+    """pymavlink's framing of a payload whose trailing zeros are already cut (MAVLink 2)."""
+    if not force_mavlink1:
+        payload = payload.rstrip(b"\0") or payload[:1]
+    return mavlink.MAVLink_message._pack(self, mav, crc_extra, payload, force_mavlink1)
+
+
+def pack(msg, mav: mavlink.MAVLink) -> bytes:
+    """``msg.pack(mav)`` byte for byte, faster: MAVLink 2 cuts a payload's trailing zeros,
+    which pymavlink does one byte per Python loop (184 bytes of TRUTH's unused array);
+    here ``bytes.rstrip`` cuts them before pymavlink frames, checksums and signs."""
+    msg._pack = _frame_stripped.__get__(msg)  # shadows the class's framing for this call
+    try:
+        return msg.pack(mav)
+    finally:
+        del msg._pack
+
+
 class RawMessage(mavlink.MAVLink_message):
     """A message outside the dialect: id, name, packed payload and CRC extra."""
 
@@ -35,4 +53,4 @@ class RawMessage(mavlink.MAVLink_message):
         return self._pack(mav, self._crc_extra, self._raw_payload, force_mavlink1=force_mavlink1)
 
 
-__all__ = ["RawMessage", "codec", "mavlink"]
+__all__ = ["RawMessage", "codec", "mavlink", "pack"]

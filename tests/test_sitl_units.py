@@ -168,3 +168,33 @@ def test_bad_options_are_user_errors(argv, words):
     args = build_parser().parse_args(["sitl", *argv])
     with pytest.raises(UserError, match=words):
         sitl_command.build_config(args)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_the_sitls_packing_is_pymavlinks_byte_for_byte(signed):
+    """sitl.wire.pack cuts trailing zeros itself; the frames must not change (ids, seq,
+    CRC, the signature and the signing clock)."""
+    from quadpilot.link.signing import SigningKey
+    from sitl.signing import signing_codec
+    from sitl.wire import RawMessage, codec, pack
+
+    def make():
+        key = SigningKey(bytes(range(32)), "test")
+        return signing_codec(1, 1, key) if signed else codec(1, 1)
+
+    msgs = [
+        M.MAVLink_debug_float_array_message(12_345, b"TRUTH", 1, [0.5] * 12 + [0.0] * 46),
+        M.MAVLink_debug_float_array_message(0, b"", 0, [0.0] * 58),  # payload all zeros
+        M.MAVLink_vision_position_estimate_message(7, 1.0, 2.0, 3.0, 0, 0, 0, [0.0] * 21, 0),
+        M.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0),
+        M.MAVLink_heartbeat_message(2, 0, 0, 0, 0, 3),
+        RawMessage(411, "CURRENT_EVENT_SEQUENCE", bytes([0, 0, 1]), 106),
+    ]
+    ours, theirs = make(), make()
+    for seq, msg in enumerate(msgs):
+        ours.seq = theirs.seq = seq
+        if signed:
+            ours.signing.timestamp = theirs.signing.timestamp = 1000 + seq
+        assert pack(msg, ours) == msg.pack(theirs), msg.get_type()
+        assert ours.signing.timestamp == theirs.signing.timestamp
+        assert "_pack" not in vars(msg)  # the message's own framing is back

@@ -90,6 +90,7 @@ DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
+_TLOG_STAMP = struct.Struct(">Q")  # a .tlog record: big-endian µs, then the packet
 
 
 def message_id(name: str) -> int:
@@ -561,7 +562,8 @@ class VehicleLink:
     def _log_packet(self, buf) -> None:
         if self._tlog is not None:
             usec = int(self.tlog_clock() * 1e6) & ~3
-            self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
+            self._tlog.write(_TLOG_STAMP.pack(usec))
+            self._tlog.write(buf)
 
     # -- commands ---------------------------------------------------------------
 
