@@ -35,6 +35,7 @@ import socket
 import time
 from collections.abc import Iterator
 
+from quadpilot.link.decode import decode_packet
 from sitl.signing import signing_codec, use_key
 from sitl.wire import codec, mavlink, pack
 
@@ -265,6 +266,9 @@ class Transport:
 
     def _decode_datagram(self, data: bytes) -> list:
         dec = self._decoder
+        msg = decode_packet(dec, data)  # one plain packet, the usual datagram
+        if msg is not None:
+            return [msg]
         msgs = list(dec.parse_buffer(data) or [])
         if dec.buf_len() > 0:
             msgs.append(mavlink.MAVLink_bad_data(bytes(dec.buf[dec.buf_index :]), "truncated"))

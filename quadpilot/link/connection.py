@@ -55,6 +55,7 @@ from quadpilot.link.commands import (
     command_name,
     result_name,
 )
+from quadpilot.link.decode import decode_packet
 from quadpilot.link.params import ParamEncoding, ParamEncodingError, ParamValue
 from quadpilot.link.profiles import VehicleProfile
 from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, check_signature, refusal_kind
@@ -422,6 +423,9 @@ class VehicleLink:
         if not data:
             return None
         mav = conn.mav
+        msg = decode_packet(mav, data)  # one plain packet, the usual datagram
+        if msg is not None:
+            return [msg]
         msgs = mav.parse_buffer(data) or []
         if mav.buf_len():
             self.stats.garbage += 1
