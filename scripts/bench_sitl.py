@@ -8,7 +8,14 @@
    simulated time (start-up and landing left out).  Median (min, max) of
    --repeats flights; each ``--source DIR`` (a checkout, e.g. an older
    commit's worktree) is timed with this interpreter, flights interleaved so
-   every source meets the same load (goal: 40x);
+   every source meets the same load (goal: 40x).  Per tick of the window,
+   medians over the flights: each process's time on a core and runnable but
+   waiting for one (the scheduler's accounting, sampled during the flight)
+   and, from the .tlog's wall stamps, where the wall time goes: the flying
+   side from ATTITUDE in to setpoint out, the SITL from setpoint out to the
+   next tick's first message in (wake-ups included), and that tick's
+   telemetry until its ATTITUDE is in (the setpoint is stamped once sent: a
+   SITL woken on the flying side's core may run first, and count there);
 2. lockstep with a constant client: a minimal client (sitl.client) answers
    every ATTITUDE with a hover SET_ATTITUDE_TARGET — the SITL's own ceiling
    in lockstep (an upper bound of 1);
@@ -34,6 +41,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from benchjson import write_report
 
 from sitl.client import SitlClient
@@ -106,26 +114,88 @@ def _from_hover(source: Path, env: dict) -> list[str]:
     return ["--start", "hover"] if "--start {ground,hover}" in shown else []
 
 
-def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> float:
-    """Simulated s per wall s of one `quadpilot fly` of ``sim_s`` against a fresh lockstep
-    SITL: from its .tlog, the ATTITUDE clock (simulated) against the log's wall stamps,
-    over 1 s to ``sim_s`` of the vehicle's clock (start-up and landing left out)."""
+class _CpuSampler:
+    """(wall s since the epoch, s on a core, s runnable waiting for one) of processes'
+    main threads, from the scheduler's own accounting (/proc/PID/schedstat, ns),
+    read every SAMPLE_S."""
+
+    SAMPLE_S = 0.02
+
+    def __init__(self, pids: dict[str, int]):
+        self.pids, self.samples = pids, {name: [] for name in pids}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.SAMPLE_S):
+            for name, pid in self.pids.items():
+                try:
+                    with open(f"/proc/{pid}/schedstat") as f:
+                        on_cpu_ns, waiting_ns = f.read().split()[:2]
+                except OSError:
+                    continue  # exited
+                self.samples[name].append((time.time(), int(on_cpu_ns) * 1e-9,
+                                           int(waiting_ns) * 1e-9))  # fmt: skip
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def seconds(self, name: str, w0: float, w1: float) -> tuple[float, float]:
+        """(on a core, waiting for one) in s between wall times w0 and w1 (interpolated)."""
+        wall, cpu, wait = zip(*self.samples[name], strict=True)
+        return tuple(float(np.interp(w1, wall, v) - np.interp(w0, wall, v)) for v in (cpu, wait))
+
+
+SETPOINTS = ("SET_ACTUATOR_CONTROL_TARGET", "SET_ATTITUDE_TARGET")
+
+
+def _tick_breakdown(events: list[tuple[float, str]]) -> dict:
+    """Median wall µs per tick from the .tlog's (wall s, type) records of the window:
+    ATTITUDE in -> setpoint out, setpoint out -> next tick's first message in, and
+    that message -> the next ATTITUDE in (our HEARTBEAT left out)."""
+    ticks = [i for i, (_, kind) in enumerate(events) if kind == "ATTITUDE"]
+    fly, sitl, telemetry = [], [], []
+    for i0, i1 in zip(ticks, ticks[1:]):
+        tick = events[i0 + 1 : i1 + 1]
+        sent = next((w for w, kind in tick if kind in SETPOINTS), None)
+        if sent is None:
+            continue
+        first = next(w for w, kind in tick if w >= sent and kind not in (*SETPOINTS, "HEARTBEAT"))
+        fly.append(sent - events[i0][0])
+        sitl.append(first - sent)
+        telemetry.append(events[i1][0] - first)
+    return {name: 1e6 * statistics.median(v) for name, v in (
+        ("attitude_to_setpoint_us", fly), ("setpoint_to_next_telemetry_us", sitl),
+        ("telemetry_to_attitude_us", telemetry))}  # fmt: skip
+
+
+def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> dict:
+    """One `quadpilot fly` of ``sim_s`` against a fresh lockstep SITL: simulated s per
+    wall s from its .tlog, the ATTITUDE clock (simulated) against the log's wall
+    stamps, over 1 s to ``sim_s`` of the vehicle's clock (start-up and landing left
+    out), and the per-tick breakdown of that window."""
     env = {**os.environ, "PYTHONPATH": str(source)}
     rate = [f"{name}={LOOP_HZ}" for name in ("ATTITUDE", "VISION_POSITION_ESTIMATE", "ODOMETRY")]
     sitl_cmd = [sys.executable, "-m", "sitl", "--connect", "udpin:127.0.0.1:0", "--lockstep",
                 "--start", "hover", "--start-ned", START_NED, "--log-level", "info",
                 *[arg for r in rate for arg in ("--rate", r)]]  # fmt: skip
+    from_hover = _from_hover(source, env)
     sitl, port = _start_sitl(sitl_cmd, env, source)
     try:
-        done = subprocess.run(
+        fly = subprocess.Popen(
             [sys.executable, "-m", "quadpilot", "fly", "--connect", f"udpout:127.0.0.1:{port}",
              "--gains", str(source / "gains" / "direct-2int.json"), "--trajectory", "spiral",
-             *_from_hover(source, env),
+             *from_hover,
              "--duration", f"{sim_s:g}", "--preflight-window", "0", "--json", "--log", log_dir],
-            env=env, cwd=source, capture_output=True, text=True,
+            env=env, cwd=source, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        if done.returncode != 0:
-            raise RuntimeError(f"fly from {source} exited {done.returncode}: {done.stderr}")
+        cpu = _CpuSampler({"fly": fly.pid, "sitl": sitl.pid})
+        _, stderr = fly.communicate()
+        cpu.stop()
+        if fly.returncode != 0:
+            raise RuntimeError(f"fly from {source} exited {fly.returncode}: {stderr}")
     finally:
         sitl.terminate()
         sitl.wait(timeout=10)
@@ -133,25 +203,43 @@ def _fly_rtf(source: Path, sim_s: float, log_dir: str) -> float:
 
     log = mavutil.mavlink_connection(os.path.join(log_dir, "flight.tlog"))
     ticks = []  # (wall s, simulated s)
-    while (msg := log.recv_match(type="ATTITUDE")) is not None:
-        if WINDOW_FROM_S <= msg.time_boot_ms * 1e-3 <= sim_s:
-            ticks.append((msg._timestamp, msg.time_boot_ms * 1e-3))
+    events = []  # (wall s, type) of the window
+    while (msg := log.recv_match()) is not None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            in_window = WINDOW_FROM_S <= msg.time_boot_ms * 1e-3 <= sim_s
+            if in_window:
+                ticks.append((msg._timestamp, msg.time_boot_ms * 1e-3))
+        if ticks and in_window:
+            events.append((msg._timestamp, kind))
     log.close()
     (w0, s0), (w1, s1) = ticks[0], ticks[-1]
-    return (s1 - s0) / (w1 - w0)
+    n = len(ticks) - 1
+    return {"rtf": (s1 - s0) / (w1 - w0), "wall_us_per_tick": 1e6 * (w1 - w0) / n,
+            **{f"{name}_{what}_us_per_tick": 1e6 * seconds / n
+               for name in ("fly", "sitl")
+               for what, seconds in zip(("cpu", "runqueue"), cpu.seconds(name, w0, w1))},
+            **_tick_breakdown(events)}  # fmt: skip
 
 
 def bench_closed_loop(sources: list[Path], sim_s: float, repeats: int) -> dict:
-    """Per source: simulated s per wall s of the closed loop, flights interleaved."""
-    rtf: dict[Path, list[float]] = {source: [] for source in sources}
+    """Per source: simulated s per wall s of the closed loop and the per-tick breakdown
+    (medians over the flights), flights interleaved."""
+    flights: dict[Path, list[dict]] = {source: [] for source in sources}
     with tempfile.TemporaryDirectory() as tmp:
         for source in sources:  # compile (or load) each source's kernels before timing
             _fly_rtf(source, 2 * WINDOW_FROM_S, tmp)
         for _ in range(repeats):
             for source in sources:
-                rtf[source].append(_fly_rtf(source, sim_s, tmp))
-    return {str(source): {"rtf_median": statistics.median(v), "rtf_min": min(v),
-                          "rtf_max": max(v), "rtf": v} for source, v in rtf.items()}  # fmt: skip
+                flights[source].append(_fly_rtf(source, sim_s, tmp))
+    out = {}
+    for source, runs in flights.items():
+        rtf = [run["rtf"] for run in runs]
+        per_tick = {key: statistics.median(run[key] for run in runs)
+                    for key in runs[0] if key != "rtf"}  # fmt: skip
+        out[str(source)] = {"rtf_median": statistics.median(rtf), "rtf_min": min(rtf),
+                            "rtf_max": max(rtf), "rtf": rtf, "per_tick": per_tick}  # fmt: skip
+    return out
 
 
 def bench_lockstep(sim_s: float) -> dict:
@@ -241,6 +329,14 @@ def main() -> int:
     rows = [(f"closed loop, fly + SITL ({Path(src).name})", f"{c['rtf_median']:.1f}x",
              f"min {c['rtf_min']:.1f}, max {c['rtf_max']:.1f}, goal {CLOSED_LOOP_GOAL:g}x")
             for src, c in closed.items()]  # fmt: skip
+    rows += [(f"  per tick ({Path(src).name})", f"{c['per_tick']['wall_us_per_tick']:.0f} us",
+              "CPU fly {fly_cpu_us_per_tick:.0f}, SITL {sitl_cpu_us_per_tick:.0f} us "
+              "(waiting for a core {fly_runqueue_us_per_tick:.0f}, "
+              "{sitl_runqueue_us_per_tick:.0f}); wall: "
+              "ATTITUDE->setpoint {attitude_to_setpoint_us:.0f}, setpoint->telemetry "
+              "{setpoint_to_next_telemetry_us:.0f}, telemetry->ATTITUDE "
+              "{telemetry_to_attitude_us:.0f} us".format(**c["per_tick"]))
+             for src, c in closed.items()]  # fmt: skip
     rows += [
         ("lockstep + constant client", f"{lockstep['rtf']:.1f}x",
          f"{lockstep['wall_s']:.2f} s wall (the SITL's ceiling)"),
