@@ -70,7 +70,10 @@ def decode_packet(mav: M.MAVLink, data: bytes):
             args.append(values[start].rstrip(b"\x00"))
         else:
             args.append(values[start])
-    msg = cls(*args)
+    try:
+        msg = cls(*args)
+    except Exception:  # pymavlink's decode makes such a packet bad data: let it
+        return None
     msg._signed = False
     msg._msgbuf = buf
     msg._payload = buf[6:-2]
