@@ -35,8 +35,9 @@ import socket
 import time
 from collections.abc import Iterator
 
+from quadpilot.link.decode import decode_packet
 from sitl.signing import signing_codec, use_key
-from sitl.wire import codec, mavlink
+from sitl.wire import codec, mavlink, pack
 
 log = logging.getLogger("sitl")
 
@@ -265,6 +266,9 @@ class Transport:
 
     def _decode_datagram(self, data: bytes) -> list:
         dec = self._decoder
+        msg = decode_packet(dec, data)  # one plain packet, the usual datagram
+        if msg is not None:
+            return [msg]
         msgs = list(dec.parse_buffer(data) or [])
         if dec.buf_len() > 0:
             msgs.append(mavlink.MAVLink_bad_data(bytes(dec.buf[dec.buf_index :]), "truncated"))
@@ -316,7 +320,7 @@ class Transport:
         enc = self._encoder(component_id)
         for client in list(self.clients) if to is None else [to]:
             enc.seq = client.seq.get(component_id, 0)
-            buf = msg.pack(enc)
+            buf = pack(msg, enc)
             client.seq[component_id] = (enc.seq + 1) % 256
             self._send_bytes(client, buf)
 

@@ -55,6 +55,7 @@ from quadpilot.link.commands import (
     command_name,
     result_name,
 )
+from quadpilot.link.decode import decode_packet
 from quadpilot.link.params import ParamEncoding, ParamEncodingError, ParamValue
 from quadpilot.link.profiles import VehicleProfile
 from quadpilot.link.signing import INVALID_SIGNATURE, SigningKey, check_signature, refusal_kind
@@ -90,6 +91,7 @@ DRAIN_MAX_READS = 10_000
 # EKF origin for vision-only flight: any fixed point works (ArduPilot SITL's home).
 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM = -353632610, 1491652300, 584000
 OWN_ID = (1, M.MAV_COMP_ID_ONBOARD_COMPUTER)
+_TLOG_STAMP = struct.Struct(">Q")  # a .tlog record: big-endian µs, then the packet
 
 
 def message_id(name: str) -> int:
@@ -421,6 +423,9 @@ class VehicleLink:
         if not data:
             return None
         mav = conn.mav
+        msg = decode_packet(mav, data)  # one plain packet, the usual datagram
+        if msg is not None:
+            return [msg]
         msgs = mav.parse_buffer(data) or []
         if mav.buf_len():
             self.stats.garbage += 1
@@ -561,7 +566,8 @@ class VehicleLink:
     def _log_packet(self, buf) -> None:
         if self._tlog is not None:
             usec = int(self.tlog_clock() * 1e6) & ~3
-            self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
+            self._tlog.write(_TLOG_STAMP.pack(usec))
+            self._tlog.write(buf)
 
     # -- commands ---------------------------------------------------------------
 
