@@ -21,6 +21,8 @@ from quadpilot.reference.heading import HOLD_START, Heading
 from quadpilot.reference.plan import TOUCHDOWN_PUSH_M, FlightPlan, Phase, Takeoff
 from quadpilot.reference.shaping import (
     DEFAULT_YAW_RATE_RAD_S,
+    POSITION_GAIN_1_S,
+    YAW_GAIN_1_S,
     ReferenceLimits,
     ReferenceShaper,
     limits_for,
@@ -551,6 +553,77 @@ def test_the_sqrt_controller_is_linear_near_zero_and_a_braking_curve_beyond():
     edge = a / k**2  # continuous where the two meet
     assert sqrt_controller(edge * (1 + 1e-9), k, a, dt) == pytest.approx(k * edge, rel=1e-6)
     assert sqrt_controller(1e-4, 200.0, a, dt) == pytest.approx(1e-4 / dt)  # never past in dt
+
+
+class _VectorShaper:
+    """The module docstring's recursion for one group, written on numpy vectors (norms
+    for the limits, ``np.remainder`` for the heading's differences on the circle)."""
+
+    def __init__(self, start, speed_max, accel_max, k_p, circular=False):
+        self.start, self.speed_max, self.accel_max = np.array(start, float), speed_max, accel_max
+        self.k_p, self.k_v, self.circular, self.last = k_p, 4.0 * k_p, circular, None
+
+    def wrapped(self, e):
+        return np.remainder(e + math.pi, 2 * math.pi) - math.pi if self.circular else e
+
+    def clip(self, v, limit):
+        size = np.linalg.norm(v)
+        return v * (limit / size) if size > limit else v
+
+    def step(self, p, v, a):
+        if self.last is None:
+            self.delta, self.omega = self.wrapped(self.start - p), -v
+        else:
+            p0, v0, a0 = self.last
+            self.delta = self.delta - self.wrapped(p - p0 - 0.5 * (v0 + v) * DT_S)
+            self.omega = self.omega - (v - v0 - 0.5 * (a0 + a) * DT_S)
+            size = np.linalg.norm(self.delta)
+            closing = np.zeros_like(self.delta)
+            if size > 0:
+                closing = -self.delta / size * sqrt_controller(size, self.k_p, self.accel_max,
+                                                               DT_S)  # fmt: skip
+            v_des = self.clip(v + closing, self.speed_max)
+            a_s = self.clip(a + self.k_v * (v_des - v - self.omega), self.accel_max)
+            self.omega = self.omega + (a_s - a) * DT_S
+            self.delta = self.delta + self.omega * DT_S
+        self.last = (p, v, a)
+        return p + self.delta
+
+    def stopping_point(self):
+        v = self.last[1] + self.omega
+        ahead_s = max(1.0 / (2.0 * self.k_p), np.linalg.norm(v) / (2.0 * self.accel_max))
+        return self.last[0] + self.delta + v * ahead_s
+
+
+def test_the_shaper_is_its_recursion_on_vectors_for_random_jumping_targets():
+    """Random targets (positions and headings that jump, velocities and accelerations
+    beyond the limits, every tick) against the recursion on numpy vectors: the
+    horizontal pair limited as a vector, the heading the short way round."""
+    rng = np.random.default_rng(11)
+    start, yaw0 = np.array(START), 3.0
+    lim = LIMITS
+    shaper = ReferenceShaper(lim, DT_S, start, yaw0)
+    groups = [
+        (slice(0, 2), _VectorShaper(start[:2], lim.horizontal_speed_m_s,
+                                    lim.horizontal_accel_m_s2, POSITION_GAIN_1_S)),
+        (slice(2, 3), _VectorShaper(start[2:], lim.vertical_speed_m_s, lim.vertical_accel_m_s2,
+                                    POSITION_GAIN_1_S)),
+    ]  # fmt: skip
+    heading = _VectorShaper([yaw0], lim.yaw_rate_rad_s, lim.yaw_accel_rad_s2, YAW_GAIN_1_S,
+                            circular=True)  # fmt: skip
+    p, yaw = start.copy(), yaw0
+    for k in range(3000):
+        jump = k % 97 == 0
+        p = p + rng.normal(0.0, 2.0 if jump else 0.01, 3)
+        yaw = math.remainder(yaw + rng.normal(0.0, 2.0 if jump else 0.01), 2 * math.pi)
+        v, a, yaw_rate = rng.normal(0.0, 0.5, 3), rng.normal(0.0, 1.5, 3), rng.normal(0.0, 0.5)
+        shaped, shaped_yaw = shaper.shape(p, v, a, yaw, yaw_rate)
+        expected = np.concatenate([g.step(p[s], v[s], a[s]) for s, g in groups])
+        np.testing.assert_allclose(shaped, expected, rtol=0, atol=1e-12)
+        expected_yaw = heading.step(np.array([yaw]), np.array([yaw_rate]), np.zeros(1))[0]
+        assert shaped_yaw == pytest.approx(expected_yaw, rel=0, abs=1e-12)
+    stop = np.concatenate([g.stopping_point() for _, g in groups])
+    np.testing.assert_allclose(shaper.stopping_point_ned_m(), stop, rtol=0, atol=1e-12)
 
 
 def test_limits_come_from_the_design(committed_gains):

@@ -128,27 +128,29 @@ def sqrt_controller(error: float, gain_1_s: float, brake_accel: float, dt_s: flo
     return math.copysign(min(speed, size / dt_s), error)
 
 
-def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    size = float(np.linalg.norm(v))
+def _clip_norm(v: complex | float, limit: float) -> complex | float:
+    size = abs(v)
     return v * (limit / size) if size > limit else v
 
 
 class _Axis:
-    """One shaped group (the horizontal pair, the vertical, or the heading): the shaped
-    reference as the target plus an offset (δ, ω) that only the limits make non-zero."""
+    """One shaped group: the shaped value as the target plus an offset (δ, ω) that only
+    the limits make non-zero.  The vertical and the heading are a float each; the
+    horizontal pair is one complex number, north + i·east, so that ``abs`` is its
+    length and the same arithmetic limits it as a vector."""
 
     def __init__(self, start, speed_max, accel_max, gain_1_s, dt_s, circular=False):
-        self.start = np.array(start, float)
+        self.start = start
         self.speed_max, self.accel_max = speed_max, accel_max
         self.k_p, self.k_v, self.dt_s = gain_1_s, 4.0 * gain_1_s, dt_s
         self.circular = circular
         self.offset = self.offset_rate = None  # δ, ω: shaped − target, in position and rate
         self._last = None  # the last target (p, v, a)
 
-    def _wrapped(self, e: np.ndarray) -> np.ndarray:
-        return np.remainder(e + math.pi, 2.0 * math.pi) - math.pi if self.circular else e
+    def _wrapped(self, e):
+        return (e + math.pi) % (2.0 * math.pi) - math.pi if self.circular else e
 
-    def step(self, p_t: np.ndarray, v_t: np.ndarray, a_t: np.ndarray) -> np.ndarray:
+    def step(self, p_t, v_t, a_t):
         """The shaped value at this tick's target (the first call: where it started)."""
         dt = self.dt_s
         if self._last is None:  # at rest where the vehicle is
@@ -160,8 +162,8 @@ class _Axis:
             p0, v0, a0 = self._last
             self.offset = self.offset - self._wrapped(p_t - p0 - 0.5 * (v0 + v_t) * dt)
             self.offset_rate = self.offset_rate - (v_t - v0 - 0.5 * (a0 + a_t) * dt)
-            size = float(np.linalg.norm(self.offset))
-            closing = np.zeros_like(self.offset)
+            size = abs(self.offset)
+            closing = 0.0
             if size > 0.0:
                 closing = -self.offset * (
                     sqrt_controller(size, self.k_p, self.accel_max, dt) / size
@@ -173,14 +175,13 @@ class _Axis:
         self._last = (p_t, v_t, a_t)
         return p_t + self.offset
 
-    def stopping_point(self) -> np.ndarray:
+    def stopping_point(self):
         """A target ahead of the shaped value that it reaches without turning back: |v|/ω
         along v in the critically damped linear range (ω = 2 k_p; closer, its response
         overshoots), or the braking distance |v|²/2a if that is farther."""
         p_t, v_t, _ = self._last
         v = v_t + self.offset_rate
-        speed = float(np.linalg.norm(v))
-        ahead_s = max(1.0 / (2.0 * self.k_p), speed / (2.0 * self.accel_max))
+        ahead_s = max(1.0 / (2.0 * self.k_p), abs(v) / (2.0 * self.accel_max))
         return p_t + self.offset + v * ahead_s
 
 
@@ -189,25 +190,27 @@ class ReferenceShaper:
     where the vehicle is."""
 
     def __init__(self, limits: ReferenceLimits, dt_s: float, position_ned_m, yaw_rad: float):
-        p, lim = np.asarray(position_ned_m, float), limits
-        self._horizontal = _Axis(p[:2], lim.horizontal_speed_m_s, lim.horizontal_accel_m_s2,
-                                 POSITION_GAIN_1_S, dt_s)  # fmt: skip
-        self._vertical = _Axis(p[2:], lim.vertical_speed_m_s, lim.vertical_accel_m_s2,
+        north, east, down = map(float, position_ned_m)
+        lim = limits
+        self._horizontal = _Axis(complex(north, east), lim.horizontal_speed_m_s,
+                                 lim.horizontal_accel_m_s2, POSITION_GAIN_1_S, dt_s)  # fmt: skip
+        self._vertical = _Axis(down, lim.vertical_speed_m_s, lim.vertical_accel_m_s2,
                                POSITION_GAIN_1_S, dt_s)  # fmt: skip
-        self._heading = _Axis([yaw_rad], lim.yaw_rate_rad_s, lim.yaw_accel_rad_s2, YAW_GAIN_1_S,
-                              dt_s, circular=True)  # fmt: skip
+        self._heading = _Axis(float(yaw_rad), lim.yaw_rate_rad_s, lim.yaw_accel_rad_s2,
+                              YAW_GAIN_1_S, dt_s, circular=True)  # fmt: skip
 
     def shape(self, position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2, yaw_rad,
               yaw_rate_rad_s) -> tuple[np.ndarray, float]:  # fmt: skip
         """The shaped (position, heading) for this tick's target."""
-        p, v, a = (np.asarray(x, float) for x in (position_ned_m, velocity_ned_m_s,
-                                                   acceleration_ned_m_s2))  # fmt: skip
-        horizontal = self._horizontal.step(p[:2], v[:2], a[:2])
-        vertical = self._vertical.step(p[2:], v[2:], a[2:])
-        heading = self._heading.step(np.array([yaw_rad]), np.array([yaw_rate_rad_s]), np.zeros(1))
-        return np.concatenate([horizontal, vertical]), float(heading[0])
+        (pn, pe, pd), (vn, ve, vd), (an, ae, ad) = (
+            map(float, x) for x in (position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2)
+        )  # fmt: skip
+        horizontal = self._horizontal.step(complex(pn, pe), complex(vn, ve), complex(an, ae))
+        down = self._vertical.step(pd, vd, ad)
+        heading = self._heading.step(float(yaw_rad), float(yaw_rate_rad_s), 0.0)
+        return np.array((horizontal.real, horizontal.imag, down)), heading
 
     def stopping_point_ned_m(self) -> np.ndarray:
         """Where the shaped position comes to rest braking at its limits (after a shape)."""
-        return np.concatenate([self._horizontal.stopping_point(),
-                               self._vertical.stopping_point()])  # fmt: skip
+        horizontal = self._horizontal.stopping_point()
+        return np.array((horizontal.real, horizontal.imag, self._vertical.stopping_point()))
