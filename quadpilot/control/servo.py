@@ -37,9 +37,57 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from quadpilot.gainfile import Gains
-from quadpilot.model.frames import heading_rotation
+
+
+@njit(cache=True)
+def _servo_step(z, e, c, s, rows, x_row, y_row, x_col, y_col, K_x, K_I, K_II, drives, limits,
+                trim_u, dt_s, clipped):  # fmt: skip
+    """One tick of the law: the input u (absolute) and whether any was clipped, from
+    z = x̂ − I_rᵀ r (ψ wrapped, earth axes; turned here, in place) and the integrators
+    e = [e_I; e_II] (earth axes, advanced in place unless an input is NaN); fills
+    ``clipped``."""
+    # to the heading frame: each X, Y pair turned by −ψ
+    zx, zy = z[x_row], z[y_row]
+    z[x_row], z[y_row] = c * zx + s * zy, c * zy - s * zx
+    e_h = e.copy()
+    for k in range(2):
+        ex, ey = e[k, x_col], e[k, y_col]
+        e_h[k, x_col], e_h[k, y_col] = c * ex + s * ey, c * ey - s * ex
+    m, n, p = trim_u.size, z.size, rows.size
+    u, side = np.empty(m), np.zeros(m)  # side: +1 / −1 clipped high / low
+    finite = True
+    for i in range(m):
+        du = 0.0
+        for k in range(n):
+            du -= K_x[i, k] * z[k]
+        for j in range(p):
+            du -= K_I[i, j] * e_h[0, j] + K_II[i, j] * e_h[1, j]
+        if du > limits[i]:
+            du, side[i] = limits[i], 1.0
+        elif du < -limits[i]:
+            du, side[i] = -limits[i], -1.0
+        finite = finite and du == du
+        clipped[i] = side[i] != 0.0
+        u[i] = trim_u[i] + du
+    if not finite:  # nothing to integrate on (and BadSetpoint keeps it off the wire)
+        return u, True
+    # e_II += dt e_I (the old e_I), e_I += dt (r − I_r x̂); a step that would push the
+    # input its integrator drives further into a limit holds
+    for j in range(p):
+        step_ii, step_i = dt_s * e_h[0, j], -dt_s * z[rows[j]]
+        if not -K_II[drives[1, j], j] * step_ii * side[drives[1, j]] > 0.0:
+            e_h[1, j] += step_ii
+        if not -K_I[drives[0, j], j] * step_i * side[drives[0, j]] > 0.0:
+            e_h[0, j] += step_i
+    # back to earth axes
+    e[:] = e_h
+    for k in range(2):
+        ex, ey = e_h[k, x_col], e_h[k, y_col]
+        e[k, x_col], e[k, y_col] = c * ex - s * ey, s * ex + c * ey
+    return u, side.any()
 
 
 class ServoLaw:
@@ -49,26 +97,26 @@ class ServoLaw:
         p, m = len(gains.tracked_names), len(gains.input_names)
         self.limits = gains.servo.input_limits
         self._trim_u = gains.trim_u
-        self._rows = _as_slice(gains.tracked_rows)  # I_r
+        self._rows = np.array(gains.tracked_rows)  # I_r
+        self._tracked = _as_slice(gains.tracked_rows)  # the same, a view where contiguous
         self._trim_tracked = gains.trim_state[self._rows]
-        self._xy = _as_slice([gains.state_row["X"], gains.state_row["Y"]])  # in the state
-        self._xy_tracked = _as_slice([gains.tracked_names.index(n) for n in ("X", "Y")])
+        self._x_row, self._y_row = gains.state_row["X"], gains.state_row["Y"]
+        self._x_col, self._y_col = (gains.tracked_names.index(n) for n in ("X", "Y"))
         self._psi = gains.state_row["psi"] if "psi" in gains.tracked_names else None
         self._Kx = gains.servo.Kx
-        KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
-        KII = gains.servo.KII if gains.servo.KII.size else np.zeros((m, p))
-        self._K_e = np.hstack([KI, KII])  # on [e_I; e_II]
+        self._KI = gains.servo.KI if gains.servo.KI.size else np.zeros((m, p))
+        self._KII = gains.servo.KII if gains.servo.KII.size else np.zeros((m, p))
         z_col = gains.tracked_names.index("Z")
-        self._K_lift = np.stack([KI[:, z_col], KII[:, z_col]])  # the Z integrators' gains
+        self._K_lift = np.stack([self._KI[:, z_col], self._KII[:, z_col]])  # the Z integrators'
         self._z_tracked = z_col
-        self.drives = np.vstack([_driven_inputs(KI, self.limits),
-                                 _driven_inputs(KII, self.limits)])  # fmt: skip
-        columns = np.arange(p)
-        self._K_drive = np.vstack([KI[self.drives[0], columns], KII[self.drives[1], columns]])
+        self.drives = np.vstack([_driven_inputs(self._KI, self.limits),
+                                 _driven_inputs(self._KII, self.limits)])  # fmt: skip
         self._dt_s = float(gains.dt_s)
         self._e = np.zeros((2, p))  # [e_I; e_II] in earth axes (NED), ψ
-        self.saturated = False  # any input clipped on the last tick
-        self.clipped = np.zeros(m, bool)  # which
+        self.saturated = False  # any input clipped (or NaN) on the last tick
+        self.clipped = np.zeros(m, bool)  # which were clipped
+        # Compile (or load from numba's cache) now, not on the first tick of a flight.
+        self._step(np.zeros(len(gains.state_names)), 1.0, 0.0, np.zeros((2, p)))
 
     @property
     def e_i(self) -> np.ndarray:
@@ -90,33 +138,18 @@ class ServoLaw:
     def command(self, x_dev: np.ndarray, reference_abs: np.ndarray, heading_rad: float):
         """Input (interface units, absolute) for this tick at heading ψ (rad); advances
         the integrators it may."""
-        T = heading_rotation(heading_rad)
         z = np.array(x_dev, float)
-        z[self._rows] -= reference_abs - self._trim_tracked
+        z[self._tracked] -= reference_abs - self._trim_tracked
         if self._psi is not None:
             z[self._psi] = math.remainder(z[self._psi], 2.0 * math.pi)
-        z[self._xy] = T.T @ z[self._xy]
-        e = self._e.copy()  # to the heading frame: each row's X, Y pair turned by −ψ
-        e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T
-        du = -(self._Kx @ z + self._K_e @ e.ravel())
-        u = self._trim_u + np.clip(du, -self.limits, self.limits)
-        side = (du > self.limits).astype(float) - (du < -self.limits)  # +1 / -1: clipped high / low
-        self.clipped = side != 0.0
-        self.saturated = bool(self.clipped.any())
-        if np.isnan(du).any():
-            self.saturated = True
-            return u
-        # e_II += dt e_I (the old e_I), e_I += dt (r − I_r x̂); a step that would push the
-        # input its integrator drives further into a limit holds
-        step = np.empty_like(e)
-        step[0], step[1] = z[self._rows], e[0]
-        step[0] *= -1.0
-        step *= self._dt_s
-        step[-self._K_drive * step * side[self.drives] > 0.0] = 0.0
-        e += step
-        e[:, self._xy_tracked] = e[:, self._xy_tracked] @ T.T
-        self._e = e
+        u, self.saturated = self._step(z, math.cos(heading_rad), math.sin(heading_rad), self._e)
         return u
+
+    def _step(self, z: np.ndarray, c: float, s: float, e: np.ndarray) -> tuple[np.ndarray, bool]:
+        self.clipped = np.zeros(len(self.limits), bool)
+        return _servo_step(z, e, c, s, self._rows, self._x_row, self._y_row, self._x_col,
+                           self._y_col, self._Kx, self._KI, self._KII, self.drives, self.limits,
+                           self._trim_u, self._dt_s, self.clipped)  # fmt: skip
 
 
 def _as_slice(indices) -> slice | np.ndarray:
