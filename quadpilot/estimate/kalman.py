@@ -6,7 +6,8 @@ NED.  The design model is linearized at ψ = 0; at heading ψ the same model
 holds in the heading frame, so each prediction uses it turned to the current
 heading: x⁻ = F x⁺ + B (u − u_trim) with F = T Φ Tᵀ, B = T Γ, Q = T Q_d Tᵀ,
 T(ψ) the heading rotation of the X, Y pair (``frames.heading_rotation``) —
-on the tick's path as T (Φ Tᵀ x⁺ + Γ (u − u_trim)), two turns of a pair.
+the state as T (Φ Tᵀ x⁺ + Γ (u − u_trim)), two turns of a pair (``kf.F``,
+``kf.B`` and ``kf.Q`` stay the design's, at ψ = 0).
 Measurements need no turning: vision measures X Y Z in NED, the velocity and
 the gyro are in body axes.
 
@@ -16,9 +17,12 @@ model's feedthrough D (rotor spin-up seen by the gyro) is removed with the
 input held into the tick.  The update is filterpy's (K = P Hᵀ (H P Hᵀ + R)⁻¹,
 x += K (z − ŷ), Joseph-form P) and so is the prediction (P = F P Fᵀ + Q),
 split in time: the gain needs only the prior covariance, so the covariance
-steps wait for ``catch_up``, which the flight loop runs after the setpoint
-is out (anything that needs P runs it first, so results never depend on
-whether it was called).
+steps wait for ``catch_up``, which the flight loop runs after the setpoint is
+out, and which then prepares the next update's gain (for the outputs the
+first update of the last tick measured); anything that needs P runs it
+first, so results never depend on whether it was called.  The matrix steps
+are compiled (numba): in numpy each is a dozen operations on 15×15 or
+smaller arrays, each paying its dispatch (``scripts/bench_loop.py``).
 
 The vision system's outputs (``GATED``: position and velocity) pass an
 innovation gate first, as PX4's EKF2 and ArduPilot's EKF3 gate external
@@ -51,6 +55,7 @@ from types import MappingProxyType
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numba import njit
 from scipy.stats import chi2
 
 from quadpilot.gainfile import Gains
@@ -74,6 +79,54 @@ GATED = frozenset({"X", "Y", "Z", "u", "v", "w"})  # what the vision system meas
 class MeasurementRejected(ValueError):
     """A measurement that is non-finite, names an output the filter does not have, or
     fails the innovation gate."""
+
+
+@njit(cache=True)
+def _state_step(x, turn, xy_row, Phi, Gamma, du):
+    """T (Φ Tᵀ x + Γ du): the model step in the heading frame, the X, Y pair (rows
+    xy_row, xy_row + 1) turned by ``turn`` (the 2×2 heading rotation)."""
+    i = xy_row
+    x_h = x.copy()
+    x_h[i] = turn[0, 0] * x[i] + turn[1, 0] * x[i + 1]
+    x_h[i + 1] = turn[0, 1] * x[i] + turn[1, 1] * x[i + 1]
+    out = Phi @ x_h + Gamma @ du
+    north = turn[0, 0] * out[i] + turn[0, 1] * out[i + 1]
+    out[i + 1] = turn[1, 0] * out[i] + turn[1, 1] * out[i + 1]
+    out[i] = north
+    return out
+
+
+@njit(cache=True)
+def _joseph_step(P, K, H, R):
+    """P = (I − KH) P (I − KH)ᵀ + K R Kᵀ."""
+    I_KH = np.eye(P.shape[0]) - K @ H
+    return I_KH @ P @ I_KH.T + K @ R @ K.T
+
+
+@njit(cache=True)
+def _prediction_step(P, turn, xy_row, Phi, Qd):
+    """P = F P Fᵀ + Q with F = T Φ Tᵀ, Q = T Q_d Tᵀ: T the identity with the heading
+    rotation ``turn`` on the X, Y pair (rows and columns xy_row, xy_row + 1)."""
+    T = np.eye(P.shape[0])
+    T[xy_row : xy_row + 2, xy_row : xy_row + 2] = turn
+    F = T @ Phi @ T.T
+    return F @ P @ F.T + T @ Qd @ T.T
+
+
+@njit(cache=True)
+def _gain_step(P, H, R, gated):
+    """(K, W): the Kalman gain K = P Hᵀ S⁻¹, S = H P Hᵀ + R, with S⁻¹ as numpy's and
+    filterpy's ``inv`` computes it (LAPACK gesv on the identity), and the inverse W of
+    the Cholesky factor of the ``gated`` rows' block of S, so that their innovation's
+    yᵀ S⁻¹ y is |W y|².  NaN for both if S is not finite."""
+    PHT = P @ H.T
+    S = H @ PHT + R
+    if not np.isfinite(S).all():
+        return np.full(PHT.shape, np.nan), np.full((gated.size, gated.size), np.nan)
+    K = PHT @ np.linalg.solve(S, np.eye(S.shape[0]))
+    S_gated = S[gated][:, gated]
+    W = np.linalg.solve(np.linalg.cholesky(S_gated), np.eye(gated.size))
+    return K, W
 
 
 @dataclasses.dataclass
@@ -129,9 +182,11 @@ class StateEstimator:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in gains.state_names])
         self._u_held = np.zeros(m)
         self._rows_of: dict[tuple[str, ...], tuple] = {}
-        self._eye = np.eye(n)
         self._update_due = None  # (K, H, R) of an update whose covariance step is due
         self._predict_due = None  # the heading rotation of a prediction whose P step is due
+        self._gains_for: dict[tuple[str, ...], tuple] = {}  # _gain's, for the current P
+        self._next_names: tuple[str, ...] | None = None  # the first update's after a prediction
+        self._first_since_prediction = True
         if not (math.isfinite(fusion_delay_s) and fusion_delay_s >= 0):
             raise ValueError(f"fusion delay {fusion_delay_s!r} s: must be >= 0")
         self.fusion_delay_s = float(fusion_delay_s)
@@ -141,6 +196,11 @@ class StateEstimator:
         self.gated = 0  # beyond the innovation gate: not fused
         self.gating = True  # False: the gate is off (the caller knows the model is wrong)
         self.late = 0  # measurements later than the fusion delay
+        # Compile (or load from numba's cache) now, not on the first tick of a flight.
+        self._predicted(self.kf.x, heading_rotation(0.0), self._u_held)
+        _joseph_step(self.kf.P, np.zeros((n, 1)), np.zeros((1, n)), np.zeros((1, 1)))
+        _prediction_step(self.kf.P, heading_rotation(0.0), self._xy.start, gains.model.Phi,
+                         gains.kalman.Qd)  # fmt: skip
 
     def reset(self, x16: np.ndarray, initial_std: dict[str, float] | None = None) -> None:
         """Start the estimate at a full 16-state vector (e.g. hover with an offset), and
@@ -149,6 +209,7 @@ class StateEstimator:
         if initial_std is not None:
             self.kf.P = np.diag([initial_std.get(s, 0.0) ** 2 for s in self.gains.state_names])
             self._update_due = self._predict_due = None
+            self._gains_for.clear()
         self._x_now = self.kf.x
         self._ticks.clear()
 
@@ -222,40 +283,44 @@ class StateEstimator:
 
     def catch_up(self) -> None:
         """The covariance steps the last update and prediction left, in that order:
-        P = (I − KH) P (I − KH)ᵀ + K R Kᵀ, then P = F P Fᵀ + Q."""
-        if self._update_due is not None:
-            K, H, R = self._update_due
-            I_KH = self._eye - K @ H
-            self.kf.P = I_KH @ self.kf.P @ I_KH.T + K @ R @ K.T
-            self._update_due = None
-        if self._predict_due is not None:
-            T = self._eye.copy()
-            T[self._xy, self._xy] = self._predict_due
-            g = self.gains
-            self.kf.F, self.kf.B = T @ g.model.Phi @ T.T, T @ g.model.Gamma
-            self.kf.Q = T @ g.kalman.Qd @ T.T
-            self.kf.P = self.kf.F @ self.kf.P @ self.kf.F.T + self.kf.Q
-            self._predict_due = None
+        P = (I − KH) P (I − KH)ᵀ + K R Kᵀ, then P = F P Fᵀ + Q; then the next update's
+        gain, for the outputs the first update after the last prediction measured."""
+        self._covariance_steps()
+        if self._next_names is not None:
+            self._gain(self._next_names)
 
     # -- the parts ----------------------------------------------------------------
+
+    def _covariance_steps(self) -> None:
+        """The covariance steps that are due (``catch_up``'s)."""
+        if self._update_due is None and self._predict_due is None:
+            return
+        if self._update_due is not None:
+            self.kf.P = _joseph_step(self.kf.P, *self._update_due)
+            self._update_due = None
+        if self._predict_due is not None:
+            self.kf.P = _prediction_step(self.kf.P, self._predict_due, self._xy.start,
+                                         self.gains.model.Phi, self.gains.kalman.Qd)  # fmt: skip
+            self._predict_due = None
+        self._gains_for.clear()
 
     def _fuse(self, values: dict[str, float], u_held: np.ndarray) -> str | None:
         """One measurement update of the state, its covariance step left due; or, beyond
         the innovation gate, nothing but the count and why (returned)."""
-        self.catch_up()  # the gain needs this tick's prior (or the last update's) P
+        self._covariance_steps()  # the gain needs this tick's prior (or the last update's) P
         names = tuple(values)
         H, D, trim_y, R, gated_rows, gate = self._rows(names)
+        K, W = self._gain(names)
         z = np.fromiter(values.values(), float, len(names))
         y_pred = H @ self.kf.x + trim_y + D @ u_held
         if "psi" in values:  # heading innovation taken on the circle
             i = names.index("psi")
             z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
-        PHT = self.kf.P @ H.T
-        S = H @ PHT + R
         y = z - y_pred
-        if gated_rows and self.gating:
+        if W is not None and self.gating:
             yv = y[gated_rows]
-            chi_square = float(yv @ np.linalg.solve(S[np.ix_(gated_rows, gated_rows)], yv))
+            w = W @ yv  # the gated innovations whitened
+            chi_square = float(w @ w)
             if not chi_square <= gate:
                 self.gated += 1
                 rest = {k: v for k, v in values.items() if k not in GATED}
@@ -264,27 +329,42 @@ class StateEstimator:
                 shown = ", ".join(names[i] for i in gated_rows)
                 return (f"innovation gate: {shown} χ² {chi_square:.3g} > {gate:.3g} (off by "
                         f"{np.array2string(yv, precision=3)}): not fused")  # fmt: skip
-        K = PHT @ np.linalg.inv(S)
         self.kf.x = self.kf.x + K @ y
         self._update_due = (K, H, R)
+        if self._first_since_prediction:
+            self._next_names, self._first_since_prediction = names, False
         return None
+
+    def _gain(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray | None]:
+        """(K, W) for these outputs at the current P (``_gain_step``; W None: nothing to
+        gate), computed once per P."""
+        cached = self._gains_for.get(names)
+        if cached is None:
+            H, _, _, R, gated_rows, gate = self._rows(names)
+            to_gate = gated_rows if gate < math.inf else gated_rows[:0]
+            try:
+                K, W = _gain_step(self.kf.P, H, R, to_gate)
+            except np.linalg.LinAlgError:  # finite but broken: S not positive definite
+                K, W = np.full((len(self.kf.x), len(names)), math.nan), None
+            cached = (K, W if to_gate.size else None)
+            self._gains_for[names] = cached
+        return cached
 
     def _propagate(self, R: np.ndarray, du: np.ndarray) -> None:
         """The prediction of the state; its covariance step (with F = T Φ Tᵀ,
-        Q = T Q_d Tᵀ for this heading rotation R) is left due."""
-        self.catch_up()
+        Q = T Q_d Tᵀ for this heading rotation R) is left due, after the update's."""
+        if self._predict_due is not None:  # the last prediction's comes first
+            self._covariance_steps()
         self.kf.x = self._predicted(self.kf.x, R, du)
+        self._first_since_prediction = True
         if self.fusion_delay_s == 0:
             self._u_held = du
         self._predict_due = R
 
     def _predicted(self, x: np.ndarray, R: np.ndarray, du: np.ndarray) -> np.ndarray:
         """T (Φ Tᵀ x + Γ du): the model step in the heading frame, X and Y turned by R."""
-        x = x.copy()
-        x[self._xy] = R.T @ x[self._xy]
-        x = self.gains.model.Phi @ x + self.gains.model.Gamma @ du
-        x[self._xy] = R @ x[self._xy]
-        return x
+        return _state_step(x, R, self._xy.start, self.gains.model.Phi, self.gains.model.Gamma,
+                           du)  # fmt: skip
 
     def _tick_of(self, time_s: float) -> _Tick:
         """The waiting tick a capture time belongs to: the latest one at or before it (half
@@ -305,15 +385,16 @@ class StateEstimator:
         cached = self._rows_of.get(names)
         if cached is None:
             rows = [self._out_row[k] for k in names]
+            gated = [i for i, k in enumerate(names) if k in GATED]
             cached = (
                 self.gains.model.C[rows],
                 self.gains.model.D[rows],
                 np.array([self.gains.trim_x[self._out_state[k]] for k in names]),
                 self.gains.kalman.Rd[np.ix_(rows, rows)],
-                [i for i, k in enumerate(names) if k in GATED],
+                np.array(gated, int),
                 math.inf
-                if self.gate_probability is None
-                else float(chi2.isf(self.gate_probability, sum(k in GATED for k in names))),
+                if self.gate_probability is None or not gated
+                else float(chi2.isf(self.gate_probability, len(gated))),
             )
             self._rows_of[names] = cached
         return cached
