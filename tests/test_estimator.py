@@ -7,8 +7,13 @@ import math
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
 
-from quadpilot.estimate.kalman import MeasurementRejected, StateEstimator
+from quadpilot.estimate.kalman import (
+    DEFAULT_GATE_PROBABILITY,
+    MeasurementRejected,
+    StateEstimator,
+)
 from quadpilot.model import state as S
 
 TICKS = 60
@@ -238,3 +243,26 @@ def test_no_gate_fuses_the_jump(gains):
     trim_x = float(gains.trim_x[S.STATE_NAMES.index("X")])
     est.update({"X": trim_x + 2.0, "Y": 0.0, "Z": float(gains.trim_x[S.Z])})
     assert est.gated == 0 and est.x_dev[gains.state_names.index("X")] - x0 > 0.1
+
+
+@pytest.mark.parametrize("scale, refused", [(1 - 1e-6, False), (1 + 1e-6, True)])
+def test_the_gate_bounds_the_chi_square_of_the_gated_rows_innovation(gains, scale, refused):
+    """Vision off by a vector whose yᵀ S⁻¹ y (S the rows' block of H P Hᵀ + R, solved by
+    numpy) is a millionth inside, or outside, the χ² bound: fused, or refused."""
+    est = _hovering(gains)
+    est.catch_up()
+    names = VISION + ODOMETRY
+    rows = [gains.output_names.index(n) for n in names]
+    H, R = gains.model.C[rows], gains.kalman.Rd[np.ix_(rows, rows)]
+    cov = H @ est.kf.P @ H.T + R
+    direction = np.random.default_rng(SEED).normal(size=len(names))
+    bound = chi2.isf(DEFAULT_GATE_PROBABILITY, len(names))
+    y = direction * math.sqrt(scale * bound / (direction @ np.linalg.solve(cov, direction)))
+    trim_y = np.array([gains.trim_x[S.STATE_NAMES.index(n)] for n in names])
+    values = dict(zip(names, (H @ est.x_dev + trim_y + y).tolist()))
+    if refused:
+        with pytest.raises(MeasurementRejected, match="innovation gate"):
+            est.update(values)
+    else:
+        est.update(values)
+    assert est.gated == int(refused)
