@@ -180,8 +180,7 @@ class Autopilot:
         self._off_track_since_s: float | None = None  # beyond max_track_error_m every tick since
         # The inputs whose saturation is a loss of control: all but yaw, which the
         # position does not need (per-channel anti-windup keeps the rest tracking).
-        self._lift_tilt_rows = [row for name, row in gains.input_row.items()
-                                if name not in ("yaw", "yaw_rate")]  # fmt: skip
+        self._lift_tilt = np.array([name not in ("yaw", "yaw_rate") for name in gains.input_names])
         self._latest: dict[str, float] = {}  # the latest value of each measured name
         self._kinds_seen: set[str] = set()
         self._outputs = frozenset(gains.output_names)
@@ -268,7 +267,7 @@ class Autopilot:
             self._advance_reference()
         heading_rad = self._heading_rad()
         u = self._command(heading_rad)
-        if self.state == FlightState.TRACKING and self.servo.clipped[self._lift_tilt_rows].any():
+        if self.state == FlightState.TRACKING and (self.servo.clipped & self._lift_tilt).any():
             if self._saturated_since_s is None:
                 self._saturated_since_s = self._t_s
         else:
@@ -379,10 +378,12 @@ class Autopilot:
         half_tick_s = 0.5 * self.gains.dt_s
         batches: list[tuple[dict, set, float]] = []  # (values, kinds, capture time)
         for m in measurements:
-            values = {k: v for k, v in m.values.items() if k in self._outputs}
+            values = m.values
+            if not values.keys() <= self._outputs:
+                values = {k: v for k, v in values.items() if k in self._outputs}
             if not values:
                 continue
-            if (not batches or batches[-1][0].keys() & values.keys()
+            if (not batches or not batches[-1][0].keys().isdisjoint(values)
                     or abs(m.time_s - batches[-1][2]) > half_tick_s):  # fmt: skip
                 batches.append(({}, set(), m.time_s))
             batches[-1][0].update(values)
@@ -400,7 +401,7 @@ class Autopilot:
         """The estimate's distance from the position the servo follows (0 before a plan)."""
         if self._reference_t_s is None:
             return 0.0
-        return float(np.linalg.norm(self.estimator.position_ned_m - self._shaped[:3]))
+        return math.dist(self.estimator.position_ned_m.tolist(), self._shaped[:3].tolist())
 
     def _height_m(self) -> float | None:
         """The estimate's height over the ground of a flight from the ground (else None)."""
@@ -431,8 +432,8 @@ class Autopilot:
         self._reference_t_s, self._phase = self._t_s, target.phase
         self._yaw_target_rad = target.yaw_rad
         if self._tracked_psi:
-            self._reference = np.append(target.position_ned_m, target.yaw_rad)
-            self._shaped = np.append(shaped_ned_m, shaped_yaw_rad)
+            self._reference = np.array([*target.position_ned_m.tolist(), target.yaw_rad])
+            self._shaped = np.array([*shaped_ned_m.tolist(), shaped_yaw_rad])
         else:
             self._reference, self._shaped = target.position_ned_m, shaped_ned_m
 
