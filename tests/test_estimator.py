@@ -266,3 +266,20 @@ def test_the_gate_bounds_the_chi_square_of_the_gated_rows_innovation(gains, scal
     else:
         est.update(values)
     assert est.gated == int(refused)
+
+
+def test_a_heading_measured_across_the_wrap_is_fused_the_short_way_round(committed_gains):
+    """ψ estimated at 179°, measured at −179°: filterpy's update with the measurement
+    moved by a turn (181°, 2° off, not 358°)."""
+    gains = committed_gains("attitude-2int-heading")
+    est = StateEstimator(gains, gate_probability=None)
+    x16 = gains.trim_x.copy()
+    x16[S.PSI] = math.radians(179.0)
+    est.reset(x16)
+    kf = _reference(gains, est)
+    values = {"P": 0.0, "Q": 0.0, "R": 0.0, "psi": math.radians(-179.0)}
+    est.update(values)
+    _filterpy_update(gains, kf, {**values, "psi": math.radians(181.0)}, np.zeros(4))
+    np.testing.assert_allclose(est.x_dev, kf.x, rtol=RTOL, atol=TOL)
+    psi = gains.state_names.index("psi")
+    assert math.radians(179.0) < est.x_dev[psi] + gains.trim_x[S.PSI] < math.radians(181.0)

@@ -97,6 +97,18 @@ def _state_step(x, turn, xy_row, Phi, Gamma, du):
 
 
 @njit(cache=True)
+def _update_step(x, z, H, trim_y, D, u_held, psi, K, W, gated):
+    """(x + K y, y, |W y_g|²): the state updated with the innovation y = z − ŷ, ŷ =
+    H x + trim + D u_held the predicted output (the heading's, at index ``psi`` ≥ 0,
+    taken on the circle), and the χ² of its ``gated`` rows (``_gain_step``'s W)."""
+    y = z - (H @ x + trim_y + D @ u_held)
+    if psi >= 0 and abs(y[psi]) > math.pi:
+        y[psi] -= 2.0 * math.pi * np.rint(y[psi] / (2.0 * math.pi))
+    w = W @ y[gated]  # the gated innovations whitened
+    return x + K @ y, y, w @ w
+
+
+@njit(cache=True)
 def _joseph_step(P, K, H, R):
     """P = (I − KH) P (I − KH)ᵀ + K R Kᵀ."""
     I_KH = np.eye(P.shape[0]) - K @ H
@@ -126,7 +138,7 @@ def _gain_step(P, H, R, gated):
     K = PHT @ np.linalg.solve(S, np.eye(S.shape[0]))
     S_gated = S[gated][:, gated]
     W = np.linalg.solve(np.linalg.cholesky(S_gated), np.eye(gated.size))
-    return K, W
+    return K, np.ascontiguousarray(W)  # one layout, one compiled _update_step
 
 
 @dataclasses.dataclass
@@ -198,7 +210,11 @@ class StateEstimator:
         self.late = 0  # measurements later than the fusion delay
         # Compile (or load from numba's cache) now, not on the first tick of a flight.
         self._predicted(self.kf.x, heading_rotation(0.0), self._u_held)
-        _joseph_step(self.kf.P, np.zeros((n, 1)), np.zeros((1, n)), np.zeros((1, 1)))
+        one, none = np.ones((1, 1)), np.zeros(0, int)
+        _gain_step(self.kf.P, np.zeros((1, n)), one, none)
+        _update_step(self.kf.x, np.zeros(1), np.zeros((1, n)), np.zeros(1), np.zeros((1, m)),
+                     self._u_held, -1, np.zeros((n, 1)), np.zeros((0, 0)), none)  # fmt: skip
+        _joseph_step(self.kf.P, np.zeros((n, 1)), np.zeros((1, n)), one)
         _prediction_step(self.kf.P, heading_rotation(0.0), self._xy.start, gains.model.Phi,
                          gains.kalman.Qd)  # fmt: skip
 
@@ -309,44 +325,37 @@ class StateEstimator:
         the innovation gate, nothing but the count and why (returned)."""
         self._covariance_steps()  # the gain needs this tick's prior (or the last update's) P
         names = tuple(values)
-        H, D, trim_y, R, gated_rows, gate = self._rows(names)
-        K, W = self._gain(names)
+        H, D, trim_y, R, gated_rows, gate, psi = self._rows(names)
+        K, W, to_gate = self._gain(names)
         z = np.fromiter(values.values(), float, len(names))
-        y_pred = H @ self.kf.x + trim_y + D @ u_held
-        if "psi" in values:  # heading innovation taken on the circle
-            i = names.index("psi")
-            z[i] = y_pred[i] + math.remainder(z[i] - y_pred[i], 2 * math.pi)
-        y = z - y_pred
-        if W is not None and self.gating:
-            yv = y[gated_rows]
-            w = W @ yv  # the gated innovations whitened
-            chi_square = float(w @ w)
-            if not chi_square <= gate:
-                self.gated += 1
-                rest = {k: v for k, v in values.items() if k not in GATED}
-                if rest:
-                    self._fuse(rest, u_held)
-                shown = ", ".join(names[i] for i in gated_rows)
-                return (f"innovation gate: {shown} χ² {chi_square:.3g} > {gate:.3g} (off by "
-                        f"{np.array2string(yv, precision=3)}): not fused")  # fmt: skip
-        self.kf.x = self.kf.x + K @ y
+        x, y, chi_square = _update_step(self.kf.x, z, H, trim_y, D, u_held, psi, K, W, to_gate)
+        if self.gating and not chi_square <= gate:
+            self.gated += 1
+            rest = {k: v for k, v in values.items() if k not in GATED}
+            if rest:
+                self._fuse(rest, u_held)
+            shown = ", ".join(names[i] for i in gated_rows)
+            return (f"innovation gate: {shown} χ² {chi_square:.3g} > {gate:.3g} (off by "
+                    f"{np.array2string(y[gated_rows], precision=3)}): not fused")  # fmt: skip
+        self.kf.x = x
         self._update_due = (K, H, R)
         if self._first_since_prediction:
             self._next_names, self._first_since_prediction = names, False
         return None
 
-    def _gain(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray | None]:
-        """(K, W) for these outputs at the current P (``_gain_step``; W None: nothing to
-        gate), computed once per P."""
+    def _gain(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, W, the rows W whitens: none without a gate) for these outputs at the current
+        P (``_gain_step``), computed once per P."""
         cached = self._gains_for.get(names)
         if cached is None:
-            H, _, _, R, gated_rows, gate = self._rows(names)
+            H, _, _, R, gated_rows, gate, _ = self._rows(names)
             to_gate = gated_rows if gate < math.inf else gated_rows[:0]
             try:
                 K, W = _gain_step(self.kf.P, H, R, to_gate)
             except np.linalg.LinAlgError:  # finite but broken: S not positive definite
-                K, W = np.full((len(self.kf.x), len(names)), math.nan), None
-            cached = (K, W if to_gate.size else None)
+                K, W = np.full((len(self.kf.x), len(names)), math.nan), np.zeros((0, 0))
+                to_gate = gated_rows[:0]
+            cached = (K, W, to_gate)
             self._gains_for[names] = cached
         return cached
 
@@ -380,8 +389,8 @@ class StateEstimator:
         return self._ticks[at]
 
     def _rows(self, names: tuple[str, ...]):
-        """(H, D, trim outputs, R, the rows the gate checks, its χ² bound) for a set of
-        measured outputs, built once per set."""
+        """(H, D, trim outputs, R, the rows the gate checks, its χ² bound, the heading's
+        row or −1) for a set of measured outputs, built once per set."""
         cached = self._rows_of.get(names)
         if cached is None:
             rows = [self._out_row[k] for k in names]
@@ -395,6 +404,7 @@ class StateEstimator:
                 math.inf
                 if self.gate_probability is None or not gated
                 else float(chi2.isf(self.gate_probability, len(gated))),
+                names.index("psi") if "psi" in names else -1,
             )
             self._rows_of[names] = cached
         return cached
