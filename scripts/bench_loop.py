@@ -23,6 +23,11 @@ echo, and the highest attitude rate sustained without a missed tick.
 3. Rates: the loop alone at increasing rates; a tick is missed when its
    setpoint has not arrived before the next ATTITUDE is due.
 
+The loop ticks at its gain file's rate (between ticks it answers an ATTITUDE
+with the last setpoint), so every rate but GAINS' own flies the same design
+made at that rate (``design_gains``, half a second, in the companion before
+it connects).
+
 Prints a table and writes out/bench_loop.json.  Usage:
     python scripts/bench_loop.py [--ticks N] [--rates 100,250,...]
 """
@@ -58,11 +63,19 @@ HEADING_RAD = 0.5  # compute bench: the servo and filter turn by it like any hea
 WAIT_NAME = {False: "sleep", True: "spin"}  # busy_poll -> how the companion waits
 
 
-def _gains():
+def _gains(rate_hz: float | None = None):
+    """GAINS, or at another ``rate_hz`` the same design made at that rate."""
+    from quadpilot.design.pipeline import design_gains, model_of
     from quadpilot.gainfile import load_gains
     from quadpilot.model.airframe import load_airframe
 
-    return load_gains(GAINS, airframe_hash=load_airframe().content_hash())
+    airframe = load_airframe()
+    g = load_gains(GAINS, airframe_hash=airframe.content_hash())
+    if rate_hz is None or rate_hz == g.loop_rate_hz:
+        return g
+    return design_gains(airframe, interface=g.interface, n_integrators=g.n_integrators,
+                        heading=g.heading, model=model_of(g), loop_rate_hz=rate_hz,
+                        margins=False)  # fmt: skip
 
 
 def bench_compute(ticks: int, block: int = COMPUTE_BLOCK) -> list[dict]:
@@ -129,7 +142,7 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
     from quadpilot.loop import FlightLoop
 
     limit_blas_threads(BLAS_THREADS)
-    g = _gains()
+    g = _gains(rate_hz)
     link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL, busy_poll=busy_poll)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
