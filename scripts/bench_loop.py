@@ -143,13 +143,13 @@ def companion(port: int, total_ticks: int, rate_hz: float, block: int, echo: boo
 
     limit_blas_threads(BLAS_THREADS)
     g = _gains(rate_hz)
+    limits = SupervisorLimits(attitude_timeout_s=5.0, vision_timeout_s=5.0)
+    autopilot = Autopilot(g, "hold", limits=limits)  # its compiled steps loaded before ticks come
     link = VehicleLink(f"udpout:127.0.0.1:{port}", SITL, busy_poll=busy_poll)
     link.open(heartbeat_timeout_s=10.0)
     conn = link._conn  # the bare pymavlink connection under the link
     hover = Setpoint("direct", tuple(g.trim_u))
-    limits = SupervisorLimits(attitude_timeout_s=5.0, vision_timeout_s=5.0)
-    loop = FlightLoop(link, Autopilot(g, "hold", limits=limits),
-                      adapter=SetpointAdapter(SITL, g.interface, g.input_row))  # fmt: skip
+    loop = FlightLoop(link, autopilot, adapter=SetpointAdapter(SITL, g.interface, g.input_row))
     period_ms, loop_k0 = 1000.0 / rate_hz, None
     tick_msgs = []  # this tick's vision and velocity, which come before its ATTITUDE
     while True:
