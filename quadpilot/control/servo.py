@@ -45,7 +45,7 @@ from quadpilot.gainfile import Gains
 @njit(cache=True)
 def _servo_step(z, e, c, s, rows, x_row, y_row, x_col, y_col, K_x, K_I, K_II, drives, limits,
                 trim_u, dt_s, clipped):  # fmt: skip
-    """One tick of the law: the input u (absolute) and whether any was clipped, from
+    """One tick of the law: the input u (absolute) and whether any was clipped or NaN, from
     z = x̂ − I_rᵀ r (ψ wrapped, earth axes; turned here, in place) and the integrators
     e = [e_I; e_II] (earth axes, advanced in place unless an input is NaN); fills
     ``clipped``."""
