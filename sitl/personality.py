@@ -155,6 +155,8 @@ class Personality:
     spool_up_s: Callable[[Mapping[str, float]], float] = _no_delay
     # The attitude loop it flies SET_ATTITUDE_TARGET with (quadpilot.model.fc_loop built-in).
     fc_loop: str = "emulated"
+    # Its reply to a FILE_TRANSFER_PROTOCOL (msg, system id, component id; None: no reply).
+    ftp_reply: Callable[[object, int, int], object | None] | None = None
 
     def mode_by_name(self, name: str) -> Mode | None:
         return next((m for m in self.modes if m.name == name), None)

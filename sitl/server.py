@@ -151,6 +151,8 @@ class SitlServer:
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "SETUP_SIGNING": self._on_setup_signing,
         }
+        if p.ftp_reply is not None:
+            self._handlers["FILE_TRANSFER_PROTOCOL"] = self._on_ftp
 
     def _boot(self, x0, t_s: float) -> None:
         """A fresh flight controller around the model state ``x0`` (start-up and reboot)."""
@@ -514,6 +516,11 @@ class SitlServer:
         key = SigningKey(secret, f"SETUP_SIGNING from system {sender}")
         self.transport.set_signing_key(key, msg.initial_timestamp)
         log.info("MAVLink 2 signing on (key from %s)", key.origin)
+
+    def _on_ftp(self, client, msg) -> None:
+        reply = self.personality.ftp_reply(msg, self.config.system_id, self.config.component_id)
+        if reply is not None:
+            self._send(reply, to=client)
 
     def _on_timesync(self, client, msg) -> None:
         if msg.tc1 == 0:

@@ -46,6 +46,8 @@ source, named at each rule:
   real hover in flight); see px4_params.py;
 * during a landing (AUTO.LAND, AUTO.RTL) PX4 sends COMMAND_LONG 1001 and 1000
   (gimbal manager configure / pitch-yaw) to the other components (measured);
+* MAVLink FTP (mavlink_ftp.cpp, advertised as MAV_PROTOCOL_CAPABILITY_FTP): answered
+  as PX4 answers it on a vehicle without files (sitl/ftp.py);
 * vision comes from the vision system's component 197, forwarded with its
   HEARTBEAT; the FC streams its own ODOMETRY (child frame LOCAL_NED);
 * setpoint loss in OFFBOARD for COM_OF_LOSS_T: COM_OBL_RC_ACT — 0 POSCTL,
@@ -65,6 +67,7 @@ import math
 from collections.abc import Mapping
 
 from sitl.commander import Commander
+from sitl.ftp import px4_reply
 from sitl.personalities.px4_params import PX4_PARAMS
 from sitl.personality import SIM_PARAMS, AttitudeTiming, LossAction, Mode, Personality, Texts
 from sitl.streams import stream_params
@@ -415,4 +418,5 @@ PX4 = Personality(
     land_disarm_delay_s=lambda params: max(params["COM_DISARM_LAND"], 0.0),
     spool_up_s=lambda params: params["COM_SPOOLUP_TIME"],
     fc_loop="px4",
+    ftp_reply=px4_reply,
 )
