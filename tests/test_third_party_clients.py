@@ -39,19 +39,16 @@ pytestmark = pytest.mark.skipif(
 WAIT_S = 60.0  # generous: MAVProxy loads ~30 modules on a loaded 2-core machine
 ORIGIN = (473977420, 85455940, 488000)  # degE7, degE7, mm AMSL
 TAKEOFF_M = 2.0
-WATCH_MODULES = "param"  # see the test's docstring
 
 
 class MavProxy:
     """mavproxy.py as a child: send a command line, wait for a line matching a pattern."""
 
-    def __init__(self, url: str, tmp_path: Path, modules: str | None = None, nice: int = 0):
-        """``modules``: MAVProxy's --default-modules (None: all of its defaults); ``nice``:
-        its scheduling priority lowered by this much."""
-        extra = [] if modules is None else [f"--default-modules={modules}"]
+    def __init__(self, url: str, tmp_path: Path, nice: int = 0):
+        """``nice``: its scheduling priority lowered by this much."""
         self.proc = subprocess.Popen(
             [sys.executable, MAVPROXY, f"--master={url}", "--source-system=255", "--no-state",
-             f"--state-basedir={tmp_path}", "--logfile", str(tmp_path / "mav.tlog"), *extra],
+             f"--state-basedir={tmp_path}", "--logfile", str(tmp_path / "mav.tlog")],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             cwd=tmp_path, preexec_fn=(lambda: os.nice(nice)) if nice else None,
         )  # fmt: skip
@@ -189,23 +186,28 @@ def test_mavproxy_on_px4_refuses_arming_without_global_position_and_lands(realti
         finally:
             mp.close()
         assert not any("Traceback" in line for line in mp.seen)
+    assert not any("FTP: request timed out" in line for line in mp.seen)  # PX4's NAK came
 
 
 def test_mavproxy_watches_a_quadpilot_flight_without_disturbing_it(tmp_path):
-    """A second client that only watches: the flight tracks as well as alone (the bound
-    of test_realtime_flights' hold) and MAVProxy sees the arming, OFFBOARD and the disarm.
+    """A second client that only watches, with the modules users run (its defaults:
+    wp, fence, rally, ftp, ...): the flight tracks as well as alone (the bound of
+    test_realtime_flights' hold) and MAVProxy sees the arming, OFFBOARD and the disarm.
 
-    MAVProxy runs with its link and parameter modules (it fetches every parameter,
-    requests data streams and beats its HEARTBEAT) at a lower priority: a ground
-    station is another computer.  With its wp, ftp and fence modules too (a
-    GET_HOME_POSITION every 2 s, MAVFTP, mission lists) the flight lost ATTITUDE or
-    vision for 0.5-3 s in 6 of 9 runs on this loaded machine, the SITL sending ATTITUDE
-    throughout (measured once); px4 flights without a watcher lost it too at a load of
-    9: the cause is open.
+    MAVProxy runs at a lower priority: a ground station is another computer, and what
+    it costs the flight here is CPU, measured on this 2-core machine at loads 3-6.
+    Its default modules take ~7 s of a core per flight (~20 %; 4.5 s with only its
+    param module).  At the same priority 6 of 22 flights failed or strayed (4 of them
+    with a core kept busy): the flight process went 0.5-0.9 s without reading its
+    link (its main thread in its own code, not waiting; a process beside it stalled
+    too), so it read no ATTITUDE and sent no setpoint while the SITL sent on time,
+    and PX4's COM_OF_LOSS_T or our ATTITUDE timeout acted.  The SITL sends the flight
+    nothing more with MAVProxy attached (mission, fence and home requests go
+    unanswered or to MAVProxy alone, FTP gets PX4's NAK) and it lost no datagram more.
     """
     with sitl_process(tmp_path / "sitl.log", "--personality", "px4",
                       *_param_args("px4")) as (_, url):  # fmt: skip
-        mp = MavProxy(url, tmp_path, modules=WATCH_MODULES, nice=10)
+        mp = MavProxy(url, tmp_path, nice=10)
         try:
             mp.expect(r"Detected vehicle 1:1")
             mp.expect(r"Received \d+ parameters")
@@ -219,3 +221,4 @@ def test_mavproxy_watches_a_quadpilot_flight_without_disturbing_it(tmp_path):
     assert [tr["new"] for tr in m["transitions"]] == ["tracking", "landing", "done"]
     assert m["steady_max_error_m"] <= STEADY_RMS_MAX_M
     assert not any("Traceback" in line for line in mp.seen)
+    assert not any("FTP: request timed out" in line for line in mp.seen)  # PX4's NAK came
