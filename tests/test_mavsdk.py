@@ -186,8 +186,9 @@ def watched(tmp_path_factory):
 
 
 def _flight_window(record) -> tuple[float, float]:
-    """From the arming to the disarm, as the watcher saw them."""
+    """From the arming to the disarm, as the watcher saw them (armed once, then disarmed)."""
     armed = record["armed"]
+    assert _dedup([a for _t, a in armed]) == [False, True, False]
     t_arm = next(t for t, a in armed if a)
     t_disarm = next(t for t, a in armed if t > t_arm and not a)
     return t_arm, t_disarm
@@ -204,7 +205,6 @@ def test_a_watched_flight_tracks_as_well_as_alone(watched):
 
 def test_the_watcher_reads_every_topic_the_whole_flight(watched):
     _, record = watched
-    assert _dedup([a for _t, a in record["armed"]]) == [False, True, False]
     t_arm, t_disarm = _flight_window(record)
     for topic, gap_s in WATCH_GAP_S.items():
         times = [t_arm] + [t for t, _ in record[topic] if t_arm < t < t_disarm] + [t_disarm]
