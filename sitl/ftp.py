@@ -1,11 +1,12 @@
 """MAVLink FTP (FILE_TRANSFER_PROTOCOL) answered as PX4's mavlink_ftp.cpp answers it,
 on a simulated vehicle that keeps no files.
 
-PX4 advertises MAV_PROTOCOL_CAPABILITY_FTP and its clients ask at connect time:
-MAVProxy's param module opens ``@PARAM/param.pck`` before it falls back to
-PARAM_REQUEST_LIST, ground stations list directories and open metadata files.
+PX4 advertises MAV_PROTOCOL_CAPABILITY_FTP, and clients use it: MAVProxy's param
+module opens ``@PARAM/param.pck`` at connect time before it falls back to
+PARAM_REQUEST_LIST; MAVSDK's and ground stations' FTP clients list and read files.
 Unanswered, each waits out its retries; answered as PX4 answers a path that does
-not exist, each moves on at once.  So every request gets PX4's reply for a
+not exist, each moves on at once.  What a real PX4 would list or serve (its logs,
+its parameter files) is not simulated, so every request gets PX4's reply for a
 vehicle without files (MavlinkFTP::_process_request and the _work* handlers):
 
 * open for reading, list, CRC32 of a path: NAK FileNotFound (PX4 maps a failed
@@ -14,8 +15,8 @@ vehicle without files (MavlinkFTP::_process_request and the _work* handlers):
   mkdir, rmdir): NAK FileProtected, PX4's answer for a path it does not let a
   client write (_validatePathIsWritable) — there is nowhere to write;
 * read, burst read, write, terminate: NAK InvalidSession (no session is ever open);
-* reset sessions: ACK; the no-op: ACK echoing its data; any other opcode: NAK UnknownCommand; a
-  size beyond the 239-byte data field: NAK InvalidDataSize.
+* reset sessions: ACK; the no-op: ACK echoing its data; any other opcode: NAK
+  UnknownCommand; a size beyond the 239-byte data field: NAK InvalidDataSize.
 
 The reply carries the request's sequence number plus one, the request's opcode
 in ``req_opcode`` and the error code as its one data byte, addressed to the
