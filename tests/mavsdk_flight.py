@@ -146,8 +146,14 @@ def main() -> int:
         fly(system, rec, hover_thrust)
     except Exception as exc:  # reported to the test, which fails on it
         error = f"{type(exc).__name__}: {exc}"
+    report_and_exit(rec, out, error)
+
+
+def report_and_exit(rec: Recorder, out: str, error: str | None) -> None:
+    """Write what was recorded and the error (None: none) to ``out`` for the test, and
+    end the process with its status."""
     with rec.lock:
-        samples = {k: v for k, v in rec.samples.items()}
+        samples = dict(rec.samples)
     with open(out, "w") as f:
         json.dump({"error": error, "samples": samples}, f, allow_nan=True)
     sys.stdout.flush()

@@ -8,13 +8,11 @@ standard input closes; then write every sample (by topic, on this process's
 monotonic clock) to OUT.json, with ``error`` set if a step failed.
 """
 
-import json
-import os
 import sys
 
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.telemetry import Telemetry
-from mavsdk_flight import CONNECT_S, Recorder, subscribe, wait_for
+from mavsdk_flight import CONNECT_S, Recorder, report_and_exit, subscribe, wait_for
 
 
 def main() -> int:
@@ -33,12 +31,7 @@ def main() -> int:
         sys.stdin.read()  # the test closes it when the flight is over
     except Exception as exc:  # reported to the test, which fails on it
         error = f"{type(exc).__name__}: {exc}"
-    with rec.lock:
-        samples = dict(rec.samples)
-    with open(out, "w") as f:
-        json.dump({"error": error, "samples": samples}, f, allow_nan=True)
-    sys.stdout.flush()
-    os._exit(0 if error is None else 1)  # the C library's threads end with the process
+    report_and_exit(rec, out, error)
 
 
 if __name__ == "__main__":
