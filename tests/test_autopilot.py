@@ -121,7 +121,7 @@ def _sunk(t_s, depth_m, vision=True):
 @pytest.mark.parametrize("design", ["attitude-2int", "direct-2int"])
 def test_the_vision_hold_brakes_the_vertical_velocity_the_vehicle_reports(committed_gains, design):
     gains = committed_gains(design)
-    lift = level_hold.LevelHold(gains)._lift_row
+    lift = level_hold.LevelHold(gains).lift_row
     ap = _tracking(gains, vision_timeout_s=0.2, hold_s=5.0)
     t = _next_t_s(ap)
     for k in range(30):  # vision silent: the hold

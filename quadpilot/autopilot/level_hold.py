@@ -54,7 +54,8 @@ class LevelHold:
 
     def __init__(self, gains: Gains):
         self.gains = gains
-        self._lift_row = next(gains.input_row[n] for n in LIFT_INPUTS if n in gains.input_row)
+        # the input that lifts: thrust (attitude) or collective (direct)
+        self.lift_row = next(gains.input_row[n] for n in LIFT_INPUTS if n in gains.input_row)
         self._per_m_s = 1.0 / (VELOCITY_TIME_CONSTANT_S * lift_accel_m_s2(gains))
         self._level_rows = [gains.state_row[n] for n in LEVEL_STATES if n in gains.state_row]
 
@@ -72,7 +73,7 @@ class LevelHold:
         du = learned_du.copy()
         if (down_velocity_m_s is not None and math.isfinite(down_velocity_m_s)
                 and velocity_age_s <= VEHICLE_VELOCITY_MAX_AGE_S):  # fmt: skip
-            du[self._lift_row] += down_velocity_m_s * self._per_m_s
+            du[self.lift_row] += down_velocity_m_s * self._per_m_s
         if self.gains.interface == "direct":
             rows = self._level_rows
             du = du - self.gains.servo.Kx[:, rows] @ x_dev[rows]
